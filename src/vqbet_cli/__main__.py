@@ -1,0 +1,3 @@
+from vqbet_cli.cli.app import main
+
+main()

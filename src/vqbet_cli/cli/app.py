@@ -1,0 +1,99 @@
+"""The `vqbet` command: mounts one module per command group and maps errors to exit codes.
+
+Only typer and rich are imported here; each command imports what it needs in its body,
+so `vqbet --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+
+import typer
+
+from vqbet_cli import __version__
+from vqbet_cli.cli import (
+    ablate,
+    benchmark,
+    data,
+    deploy,
+    evaluate,
+    quickstart,
+    rollout,
+    tokenize,
+    train,
+    zoo,
+)
+from vqbet_cli.errors import VqbetError
+
+INTERNAL_ERROR = 70
+INTERRUPTED = 130
+
+app = typer.Typer(
+    name="vqbet",
+    help=(
+        "VQ-BeT: behaviour generation with latent actions.\n\n"
+        "Datasets, the residual-VQ action tokenizer, the GPT policy, evaluation and "
+        "deployment from one command line.\n\n"
+        "Example: vqbet data inspect ../shared/data/pusht/pusht_cchi_v7_replay.zarr"
+    ),
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(data.app, name="data")
+app.add_typer(zoo.app, name="zoo")
+for module in (tokenize, train, evaluate, rollout, ablate, benchmark, deploy, quickstart):
+    module.register(app)
+
+
+def _version(value: bool) -> None:
+    if value:
+        sys.stdout.write(f"vqbet {__version__}\n")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """VQ-BeT: behaviour generation with latent actions."""
+
+
+def _fail(message: str, code: int) -> int:
+    # One line on stderr, whatever the terminal width.
+    sys.stderr.write(f"error: {' '.join(message.split())}\n")
+    return code
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Run the command line and return its exit code (no sys.exit, for tests and embedding)."""
+    try:
+        result = app(args=argv, prog_name="vqbet", standalone_mode=False)
+        return int(result) if isinstance(result, int) else 0
+    except VqbetError as exc:
+        return _fail(str(exc), exc.exit_code)
+    except typer.Exit as exc:
+        return int(exc.exit_code)
+    except typer.Abort:
+        return _fail("interrupted", INTERRUPTED)
+    except typer.TyperException as exc:  # option parsing: typer's own (vendored click) errors
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        return _fail(message, int(getattr(exc, "exit_code", 2)))
+    except KeyboardInterrupt:
+        return _fail("interrupted; finished work was kept", INTERRUPTED)
+    except Exception as exc:  # a bug: still one line, with a way to get the details
+        if os.environ.get("VQBET_DEBUG"):
+            traceback.print_exc()
+        return _fail(
+            f"internal error: {type(exc).__name__}: {exc} (set VQBET_DEBUG=1 for the traceback)",
+            INTERNAL_ERROR,
+        )
+
+
+def main() -> None:
+    sys.exit(run(sys.argv[1:]))

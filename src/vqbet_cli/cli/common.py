@@ -1,0 +1,76 @@
+"""What every command module shares: consoles, progress bars, JSON output, missing commands."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskProgressColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from vqbet_cli.errors import NotAvailableError
+
+# Results go to stdout; progress and errors to stderr.
+out = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
+err = Console(stderr=True)
+
+
+def print_json(payload: Any) -> None:
+    """Machine-readable output: one JSON document on stdout."""
+    sys.stdout.write(json.dumps(payload, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if hasattr(value, "__fspath__"):
+        return str(value)
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+@contextmanager
+def progress_bar(description: str, total: float | None, *, unit: str = "") -> Iterator[Any]:
+    """A rich progress bar on stderr with rate and ETA; yields `advance(n)` and `update(done)`."""
+    columns = [
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn() if unit != "bytes" else TaskProgressColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+    ]
+    with Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar:
+        task = bar.add_task(description, total=total)
+        yield _ProgressHandle(bar, task)
+
+
+class _ProgressHandle:
+    def __init__(self, bar: Progress, task: Any) -> None:
+        self._bar, self._task = bar, task
+
+    def advance(self, amount: float = 1) -> None:
+        self._bar.advance(self._task, amount)
+
+    def update(self, completed: float, total: float | None = None) -> None:
+        self._bar.update(self._task, completed=completed, total=total)
+
+
+def not_available(command: str, what: str) -> NotAvailableError:
+    """The error of a command that belongs to the tool but is not built in this version."""
+    return NotAvailableError(
+        f"`vqbet {command}` is not available in this version yet ({what}); see docs/roadmap.md"
+    )
+
+
+NOT_YET = "[bold yellow]Not available in this version yet[/] (see docs/roadmap.md)."

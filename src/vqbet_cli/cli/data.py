@@ -1,0 +1,270 @@
+"""`vqbet data`: inspect, validate, import, download, replay and collect episode stores."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from vqbet_cli.cli.common import NOT_YET, err, not_available, out, print_json, progress_bar
+
+app = typer.Typer(
+    help="Datasets: inspect, validate, import, download, replay and collect episode stores.",
+    no_args_is_help=True,
+)
+
+PathArg = typer.Argument(
+    ..., help="Path of an episode store (a Zarr directory).", show_default=False
+)
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.4g}"
+
+
+@app.command("inspect")
+def inspect_store(
+    path: Path = PathArg,
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
+    """Episodes, steps, lengths and per-key shape, dtype and min/max/mean/std.
+
+    Example: vqbet data inspect ../shared/data/pusht/pusht_cchi_v7_replay.zarr --json
+    """
+    from vqbet_cli.data.stats import store_stats
+    from vqbet_cli.data.store import EpisodeStore
+
+    store = EpisodeStore.open(path)
+    with progress_bar("statistics", total=store.n_steps * len(store.keys)) as bar:
+        stats = store_stats(store, progress=bar.advance)
+    lengths = store.lengths
+    roles = {key: role for role in ("obs", "action", "goal", "image") for key in store.role(role)}
+    summary = {
+        "path": str(path),
+        "format": store.attrs.get("format", "diffusion-policy (no attributes)"),
+        "env": store.env,
+        "fps": store.fps,
+        "episodes": store.n_episodes,
+        "steps": store.n_steps,
+        "length": {
+            "min": int(lengths.min()) if len(lengths) else 0,
+            "mean": float(lengths.mean()) if len(lengths) else 0.0,
+            "max": int(lengths.max()) if len(lengths) else 0,
+        },
+        "keys": {key: {"role": roles.get(key), **s.to_json()} for key, s in stats.items()},
+        "meta_keys": store.meta_keys,
+    }
+    if as_json:
+        print_json(summary)
+        return
+    from rich.table import Table
+
+    length = summary["length"]
+    out.print(
+        f"[bold]{path}[/]  format {summary['format']}  env {store.env or '-'}  "
+        f"fps {store.fps or '-'}\n{store.n_episodes} episodes, {store.n_steps} steps; "
+        f"length min {length['min']} / mean {length['mean']:.1f} / max {length['max']}"
+    )
+    table = Table("key", "role", "shape", "dtype", "min", "max", "mean", "std", "non-finite")
+    for key, s in stats.items():
+        table.add_row(
+            key,
+            roles.get(key) or "-",
+            str(s.shape),
+            s.dtype,
+            _fmt(s.min),
+            _fmt(s.max),
+            _fmt(s.mean),
+            _fmt(s.std),
+            str(s.nonfinite),
+        )
+    out.print(table)
+
+
+@app.command("validate")
+def validate(
+    path: Path = PathArg,
+    as_json: bool = typer.Option(False, "--json", help="Print the problems as JSON."),
+) -> None:
+    """Check layout, chunk files, decodability, dtypes and values; report every problem.
+
+    Exit code 0 when the store is valid, 3 when it has problems.
+
+    Example: vqbet data validate kitchen.zarr
+    """
+    from vqbet_cli.data.store import EpisodeStore, open_zarr_group
+    from vqbet_cli.data.validate import validate_store
+    from vqbet_cli.errors import DataError
+
+    group = open_zarr_group(path)
+    total = (
+        sum(group["data"][k].shape[0] for k in group["data"].array_keys()) if "data" in group else 0
+    )
+    with progress_bar("validating", total=total) as bar:
+        problems = validate_store(path, progress=bar.advance)
+    if as_json:
+        print_json(
+            {
+                "path": str(path),
+                "valid": not problems,
+                "problems": [{"where": p.where, "what": p.what} for p in problems],
+            }
+        )
+    elif problems:
+        for problem in problems:
+            out.print(f"- {problem}", markup=False, highlight=False)
+    if problems:
+        raise DataError(f"{path}: {len(problems)} problem(s) found")
+    if not as_json:
+        store = EpisodeStore.open(path)
+        out.print(
+            f"{path}: valid ({store.n_episodes} episodes, {store.n_steps} steps)",
+            markup=False,
+            highlight=False,
+        )
+
+
+@app.command("import")
+def import_data(
+    source: Path = typer.Argument(..., help="The dataset to import.", show_default=False),
+    fmt: str = typer.Option(..., "--format", help="Source format: diffusion-policy or npz."),
+    dest: Path = typer.Option(..., "--out", help="The episode store to write (.zarr)."),
+    env: str = typer.Option(None, "--env", help="Environment name to record (npz only)."),
+    fps: float = typer.Option(None, "--fps", help="Control rate to record (npz only)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+) -> None:
+    """Import a foreign dataset into an episode store, checking every value on the way.
+
+    diffusion-policy: a Diffusion Policy replay buffer; PushT buffers also get `obs`, the 9
+    keypoints flattened (x0, y0, x1, y1, ...) followed by the agent x, y (20 numbers).
+    npz: time-major arrays plus `episode_ends` (cumulative) or `episode_lengths`.
+
+    Example: vqbet data import ../shared/data/pusht/pusht_cchi_v7_replay.zarr
+    --format diffusion-policy --out pusht.zarr
+    """
+    from vqbet_cli.data.importers import get_importer
+    from vqbet_cli.errors import UsageError
+
+    importer = get_importer(fmt)
+    extra = {}
+    if fmt == "npz":
+        extra = {"env": env, "fps": fps}
+    elif env or fps:
+        raise UsageError("--env and --fps apply to --format npz only")
+    with progress_bar("importing", total=None) as bar:
+        result = importer(
+            source, dest, force=force, progress=lambda done, total: bar.update(done, total), **extra
+        )
+    out.print(
+        f"wrote {result.path}: {result.episodes} episodes, {result.steps} steps, "
+        f"keys {', '.join(result.keys)}",
+        markup=False,
+        highlight=False,
+    )
+
+
+@app.command("download")
+def download(
+    name: str = typer.Argument(..., help="Dataset name (pusht).", show_default=False),
+    out_dir: Path = typer.Option(..., "--out", help="Folder to put the dataset in."),
+    url: str = typer.Option(None, "--url", help="Fetch from this URL instead (a mirror)."),
+    sha256: str = typer.Option(None, "--sha256", help="Expected sha256 of the archive."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing dataset."),
+) -> None:
+    """Fetch a published dataset: resumable, hash-checked, extracted atomically.
+
+    An interrupted download resumes where it stopped when run again.
+
+    Example: vqbet data download pusht --out data/
+    """
+    from pathlib import PurePosixPath
+
+    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.data.download import download_dataset, get_dataset
+
+    dataset = get_dataset(name)
+    ensure_writable_target(out_dir / PurePosixPath(dataset.member).name, force)
+    err.print(f"downloading {dataset.name} from {url or dataset.url}")
+    with progress_bar("download", total=None, unit="bytes") as bar:
+        result = download_dataset(
+            name,
+            out_dir,
+            url=url,
+            sha256=sha256,
+            force=force,
+            progress=lambda done, total: bar.update(done, total),
+        )
+    out.print(
+        f"wrote {result.path} (archive sha256 {result.archive_sha256})",
+        markup=False,
+        highlight=False,
+    )
+
+
+@app.command("replay")
+def replay(
+    path: Path = PathArg,
+    env: str = typer.Option(..., "--env", help="Environment to replay in (pusht)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
+    """Replay every episode's recorded actions from its recorded first state.
+
+    Reports how far the replayed block ends from the recorded one (median, p95, max, in
+    pixels) and the coverage after the last action: a check that the physics match.
+
+    Example: vqbet data replay ../shared/data/pusht/pusht_cchi_v7_replay.zarr --env pusht
+    """
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.envs.replay import replay_store
+
+    get_spec(env)  # an unknown name fails before any data is read
+    store = EpisodeStore.open(path)
+    with progress_bar("replaying", total=store.n_episodes) as bar:
+        report = replay_store(store, env, progress=lambda done, total: bar.update(done, total))
+    summary = report.summary()
+    if as_json:
+        print_json(summary)
+        return
+    from rich.table import Table
+
+    table = Table(
+        "episodes",
+        "median block err (px)",
+        "p95 (px)",
+        "max (px)",
+        "median final coverage",
+        title=f"replay of {path} in {env}",
+    )
+    table.add_row(
+        str(summary["episodes"]),
+        f"{summary['median_block_err_px']:.2e}",
+        f"{summary['p95_block_err_px']:.2e}",
+        f"{summary['max_block_err_px']:.3g}",
+        f"{summary['median_final_coverage']:.4f}",
+    )
+    out.print(table)
+    worst = ", ".join(
+        f"{w['episode']} ({w['block_err_px']:.3g} px)" for w in summary["worst_episodes"]
+    )
+    out.print(f"largest errors: {worst}", markup=False, highlight=False)
+
+
+@app.command(
+    "collect",
+    help=f"""Run an environment's scripted expert and record its episodes.
+
+{NOT_YET}
+
+Example: vqbet data collect --env blockpush --episodes 1000 --out blockpush.zarr""",
+)
+def collect(
+    env: str = typer.Option(..., "--env", help="Environment with a scripted expert."),
+    episodes: int = typer.Option(100, "--episodes", help="Number of episodes."),
+    dest: Path = typer.Option(..., "--out", help="The episode store to write."),
+    seed: int = typer.Option(0, "--seed", help="First seed."),
+    noise: float = typer.Option(0.0, "--noise", help="Action noise (std)."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+) -> None:
+    raise not_available("data collect", "no environment ships a scripted expert yet")

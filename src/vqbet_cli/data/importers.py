@@ -1,0 +1,164 @@
+"""Importers: foreign datasets into the episode store, written atomically.
+
+Each importer reads its source completely, checks every value, and writes into a
+temporary folder that becomes the destination only when everything succeeded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
+from vqbet_cli.data.store import EpisodeStore, iter_episodes
+from vqbet_cli.errors import DataError, UnknownNameError
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    path: Path
+    episodes: int
+    steps: int
+    keys: list[str]
+
+
+def _check_finite(episode: dict[str, np.ndarray], index: int, source: Path) -> None:
+    for key, value in episode.items():
+        if value.dtype.kind == "f" and not np.isfinite(value).all():
+            step = int(np.flatnonzero(~np.isfinite(value.reshape(len(value), -1)).all(axis=1))[0])
+            raise DataError(
+                f"{source}: data/{key} holds NaN or inf in episode {index} at step {step}; "
+                "nothing was written"
+            )
+
+
+def _pusht_observation(episode: dict[str, np.ndarray]) -> np.ndarray:
+    """PushT's low-dim observation: 9 keypoints flattened x0, y0, ..., then agent x, y."""
+    keypoints = episode["keypoint"].reshape(len(episode["keypoint"]), -1)
+    return np.concatenate([keypoints, episode["state"][:, :2]], axis=1).astype(np.float32)
+
+
+def _is_pusht(store: EpisodeStore) -> bool:
+    keys = set(store.keys)
+    return (
+        {"keypoint", "state", "action"} <= keys
+        and store.array("keypoint").shape[1:] == (9, 2)
+        and store.array("state").shape[1:] == (5,)
+    )
+
+
+def import_diffusion_policy(
+    source: Path, dest: Path, *, force: bool = False, progress: Progress | None = None
+) -> ImportResult:
+    """A Diffusion-Policy replay buffer; PushT buffers also get the 20-number `obs` key."""
+    dest = Path(dest)
+    ensure_writable_target(dest, force)
+    src = EpisodeStore.open(source)
+    pusht = _is_pusht(src)
+    keys = src.keys
+    image_keys = [k for k in keys if src.array(k).ndim == 4 and src.array(k).shape[-1] in (1, 3)]
+    obs_keys = ["obs"] if pusht or "obs" in keys else []
+    with atomic_directory(dest, force=force) as tmp:
+        out = EpisodeStore.create(
+            tmp,
+            env="pusht" if pusht else src.attrs.get("env"),
+            fps=10 if pusht else src.attrs.get("fps"),
+            obs_keys=obs_keys,
+            action_keys=["action"] if "action" in keys else [],
+            image_keys=image_keys,
+            attrs={"source": {"format": "diffusion-policy", "path": str(Path(source).resolve())}},
+        )
+        for index, episode in enumerate(iter_episodes(src, keys)):
+            _check_finite(episode, index, Path(source))
+            if pusht:
+                episode = {"obs": _pusht_observation(episode), **episode}
+            out.append_episode(episode)
+            if progress:
+                progress(index + 1, src.n_episodes)
+        out.close()
+        result = ImportResult(dest, out.n_episodes, out.n_steps, out.keys)
+    return result
+
+
+def _role_keys(names: Sequence[str], prefixes: Sequence[str]) -> list[str]:
+    return [n for n in names if any(n == p or n.startswith(p + "_") for p in prefixes)]
+
+
+def import_npz(
+    source: Path,
+    dest: Path,
+    *,
+    force: bool = False,
+    env: str | None = None,
+    fps: float | None = None,
+    progress: Progress | None = None,
+) -> ImportResult:
+    """An .npz of time-major arrays plus `episode_ends` (cumulative) or `episode_lengths`.
+
+    Roles follow the names: obs*/observation* are observations, action* actions, goal*
+    goals, img*/image* images.
+    """
+    dest, source = Path(dest), Path(source)
+    ensure_writable_target(dest, force)
+    if not source.is_file():
+        raise DataError(f"{source}: no such file")
+    try:
+        with np.load(source, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except Exception as exc:  # zipfile/ValueError/OSError for damaged or pickled files
+        raise DataError(f"{source}: cannot read as .npz ({exc})") from exc
+    if "episode_ends" in arrays:
+        ends = arrays.pop("episode_ends").astype(np.int64).reshape(-1)
+    elif "episode_lengths" in arrays:
+        ends = np.cumsum(arrays.pop("episode_lengths").astype(np.int64).reshape(-1))
+    else:
+        raise DataError(f"{source}: needs an 'episode_ends' or 'episode_lengths' array")
+    if not arrays:
+        raise DataError(f"{source}: holds no data arrays")
+    if len(ends) == 0 or ends[0] <= 0 or np.any(np.diff(ends) <= 0):
+        raise DataError(f"{source}: episode_ends must be positive and strictly increasing")
+    for name, value in arrays.items():
+        if value.ndim == 0 or value.shape[0] != ends[-1]:
+            raise DataError(
+                f"{source}: '{name}' has {value.shape[:1]} steps, episodes end at {ends[-1]}"
+            )
+    names = sorted(arrays)
+    with atomic_directory(dest, force=force) as tmp:
+        out = EpisodeStore.create(
+            tmp,
+            env=env,
+            fps=fps,
+            obs_keys=_role_keys(names, ("obs", "observation", "observations", "state")),
+            action_keys=_role_keys(names, ("action", "actions")),
+            goal_keys=_role_keys(names, ("goal", "goals")),
+            image_keys=_role_keys(names, ("img", "image", "images", "rgb")),
+            attrs={"source": {"format": "npz", "path": str(source.resolve())}},
+        )
+        start = 0
+        for index, end in enumerate(ends):
+            episode = {name: arrays[name][start:end] for name in names}
+            _check_finite(episode, index, source)
+            out.append_episode(episode)
+            start = int(end)
+            if progress:
+                progress(index + 1, len(ends))
+        out.close()
+        result = ImportResult(dest, out.n_episodes, out.n_steps, out.keys)
+    return result
+
+
+IMPORTERS: dict[str, Callable[..., ImportResult]] = {
+    "diffusion-policy": import_diffusion_policy,
+    "npz": import_npz,
+}
+
+
+def get_importer(name: str) -> Callable[..., ImportResult]:
+    if name not in IMPORTERS:
+        raise UnknownNameError("import format", name, list(IMPORTERS))
+    return IMPORTERS[name]

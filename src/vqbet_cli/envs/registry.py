@@ -1,0 +1,59 @@
+"""Environments by name. Entries are cheap to list; an environment's module loads on `make`."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from vqbet_cli.errors import UnknownNameError
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    name: str
+    entry_point: str  # "module:Class"
+    gym_id: str
+    description: str
+    # "module:function" replaying a recorded store in this env, or None.
+    replay: str | None = None
+
+    def load(self) -> Callable[..., Any]:
+        return resolve_target(self.entry_point)
+
+
+ENVS: dict[str, EnvSpec] = {
+    spec.name: spec
+    for spec in (
+        EnvSpec(
+            name="pusht",
+            entry_point="vqbet_cli.envs.pusht:PushTEnv",
+            gym_id="vqbet/PushT-v0",
+            description=(
+                "Push a T block onto a goal pose (Diffusion Policy's PushT; 20-d keypoints)"
+            ),
+            replay="vqbet_cli.envs.replay:replay_pusht",
+        ),
+    )
+}
+
+
+def resolve_target(target: str) -> Any:
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def get_spec(name: str) -> EnvSpec:
+    if name not in ENVS:
+        raise UnknownNameError("environment", name, list(ENVS))
+    return ENVS[name]
+
+
+def make_env(name: str, **kwargs: Any) -> Any:
+    """Construct a registered environment by its registry name."""
+    return get_spec(name).load()(**kwargs)
+
+
+def env_names() -> list[str]:
+    return sorted(ENVS)

@@ -1,0 +1,118 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import typer
+
+from vqbet_cli.cli.app import app
+
+HEAVY_MODULES = ("torch", "zarr", "numpy", "pymunk", "shapely", "gymnasium", "safetensors")
+TOP_LEVEL = [
+    "data",
+    "tokenize",
+    "train",
+    "eval",
+    "rollout",
+    "ablate",
+    "benchmark",
+    "deploy",
+    "zoo",
+    "quickstart",
+]
+NOT_AVAILABLE = [
+    ["tokenize", "--data", "x.zarr"],
+    ["train"],
+    ["eval"],
+    ["rollout"],
+    ["ablate"],
+    ["benchmark"],
+    ["deploy", "--robot", "stretch"],
+    ["zoo", "list"],
+    ["quickstart"],
+    ["data", "collect", "--env", "pusht", "--out", "x.zarr"],
+]
+
+
+def _command_paths() -> list[list[str]]:
+    paths: list[list[str]] = []
+
+    def walk(command: object, prefix: list[str]) -> None:
+        paths.append(prefix)
+        if hasattr(command, "commands"):
+            for name, sub in command.commands.items():
+                walk(sub, [*prefix, name])
+
+    walk(typer.main.get_command(app), [])
+    return paths
+
+
+def test_the_whole_command_surface_exists() -> None:
+    group = typer.main.get_command(app)
+    assert sorted(group.commands) == sorted(TOP_LEVEL)
+    assert sorted(group.commands["data"].commands) == sorted(
+        ["inspect", "validate", "import", "download", "replay", "collect"]
+    )
+
+
+@pytest.mark.parametrize("path", _command_paths(), ids=lambda p: " ".join(p) or "vqbet")
+def test_every_command_has_help_with_an_example(cli, path: list[str]) -> None:
+    result = cli(*path, "--help")
+    assert result.code == 0
+    assert "Usage:" in result.stdout
+    command = typer.main.get_command(app)
+    for name in path:
+        command = command.commands[name]
+    if not hasattr(command, "commands"):
+        assert "Example:" in result.stdout
+
+
+@pytest.mark.parametrize("args", NOT_AVAILABLE, ids=lambda a: " ".join(a[:2]))
+def test_unbuilt_commands_say_so_in_one_line(cli, args: list[str]) -> None:
+    result = cli(*args)
+    assert result.code == 69
+    assert result.stderr.count("\n") == 1
+    assert "not available in this version yet" in result.stderr
+
+
+def test_help_imports_no_heavy_module() -> None:
+    """`--help` must stay fast: the command bodies import the heavy libraries, not the app."""
+    script = (
+        "import sys, json, contextlib, io\n"
+        "from vqbet_cli.cli.app import run\n"
+        f"paths = {json.dumps(_command_paths())}\n"
+        "for p in paths:\n"
+        "    with contextlib.redirect_stdout(io.StringIO()):\n"
+        "        assert run([*p, '--help']) == 0, p\n"
+        f"print(json.dumps([m for m in {list(HEAVY_MODULES)!r} if m in sys.modules]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_usage_errors_are_one_line_with_exit_code_2(cli) -> None:
+    result = cli("data", "inspect")
+    assert result.code == 2 and result.stderr.startswith("error: ")
+    assert result.stderr.count("\n") == 1
+    result = cli("frobnicate")
+    assert result.code == 2 and "No such command" in result.stderr
+
+
+def test_version(cli) -> None:
+    from vqbet_cli import __version__
+
+    result = cli("--version")
+    assert result.code == 0 and result.stdout.strip() == f"vqbet {__version__}"
+
+
+def test_console_script_module_entry_point(tmp_path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "vqbet_cli", "data", "inspect", str(tmp_path / "missing.zarr")],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 3
+    assert proc.stderr == f"error: {tmp_path / 'missing.zarr'}: no such file or directory\n"
+    assert proc.stdout == ""

@@ -1,0 +1,101 @@
+"""Shared fixtures: the real PushT demos (skipped when absent), small stores, the CLI."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PUSHT_ZARR = Path(
+    os.environ.get("VQBET_PUSHT_ZARR", REPO.parent / "shared/data/pusht/pusht_cchi_v7_replay.zarr")
+)
+
+
+@pytest.fixture(scope="session")
+def pusht_zarr() -> Path:
+    """The 206 real PushT human demos, read in place (never copied into the repo)."""
+    if not (PUSHT_ZARR / "meta" / "episode_ends").exists():
+        pytest.skip(f"PushT demos not found at {PUSHT_ZARR} (set VQBET_PUSHT_ZARR)")
+    return PUSHT_ZARR
+
+
+def write_dp_store(
+    path: Path, arrays: dict[str, np.ndarray], episode_ends: np.ndarray, chunk_rows: int = 16
+) -> Path:
+    """A Diffusion-Policy style replay buffer (Zarr v2, no attributes), as their tools write it."""
+    import numcodecs
+    import zarr
+
+    group = zarr.open_group(str(path), mode="w", zarr_format=2)
+    compressor = numcodecs.Blosc(cname="zstd", clevel=5, shuffle=2)
+    for key, value in arrays.items():
+        group.create_array(
+            f"data/{key}", data=value, chunks=(chunk_rows, *value.shape[1:]), compressors=compressor
+        )
+    group.create_array(
+        "meta/episode_ends",
+        data=np.asarray(episode_ends, dtype=np.int64),
+        chunks=(64,),
+        compressors=compressor,
+    )
+    return path
+
+
+def synthetic_pusht_arrays(
+    lengths: list[int], seed: int = 0, images: bool = False
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    rng = np.random.default_rng(seed)
+    n = int(sum(lengths))
+    arrays = {
+        "state": rng.uniform(50, 450, size=(n, 5)).astype(np.float32),
+        "keypoint": rng.uniform(0, 512, size=(n, 9, 2)).astype(np.float32),
+        "action": rng.uniform(0, 512, size=(n, 2)).astype(np.float32),
+        "n_contacts": rng.integers(0, 3, size=(n, 1)).astype(np.float32),
+    }
+    if images:
+        arrays["img"] = rng.integers(0, 256, size=(n, 8, 8, 3)).astype(np.float32)
+    return arrays, np.cumsum(lengths).astype(np.int64)
+
+
+@pytest.fixture
+def dp_store(tmp_path: Path) -> Path:
+    """A small synthetic Diffusion-Policy PushT buffer: 3 episodes of 20, 30, 25 steps."""
+    arrays, ends = synthetic_pusht_arrays([20, 30, 25], images=True)
+    return write_dp_store(tmp_path / "dp.zarr", arrays, ends)
+
+
+@pytest.fixture(scope="session")
+def pusht_subset(pusht_zarr: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first 6 real PushT episodes as a Diffusion-Policy buffer in a temporary folder."""
+    import zarr
+
+    root = zarr.open_group(str(pusht_zarr), mode="r")
+    ends = root["meta/episode_ends"][:6]
+    arrays = {key: root[f"data/{key}"][: ends[-1]] for key in root["data"].array_keys()}
+    return write_dp_store(tmp_path_factory.mktemp("subset") / "pusht6.zarr", arrays, ends, 161)
+
+
+@dataclass
+class CliResult:
+    code: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., CliResult]:
+    """Run `vqbet ARGS...` in-process and capture its exit code and output."""
+    from vqbet_cli.cli.app import run
+
+    def invoke(*args: object) -> CliResult:
+        capsys.readouterr()
+        code = run([str(a) for a in args])
+        captured = capsys.readouterr()
+        return CliResult(code, captured.out, captured.err)
+
+    return invoke
