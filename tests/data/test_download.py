@@ -402,3 +402,31 @@ def test_custom_url_skips_fingerprint(
     _register(monkeypatch, "http://127.0.0.1:1/never-used.zip", "0" * 64)
     result = download_dataset("tiny", tmp_path, url=server.url)
     assert result.content_fingerprint == archive.fingerprint
+
+
+# ----- the command line ---------------------------------------------------------------------
+def test_cli_download_interrupted_then_resumed(
+    cli, tmp_path: Path, server: Server, archive: Archive
+) -> None:
+    server.state.drop_after = 60_000
+    args = [
+        "data",
+        "download",
+        "pusht",
+        "--out",
+        tmp_path,
+        "--url",
+        server.url,
+        "--sha256",
+        archive.sha256,
+    ]
+    failed = cli(*args)
+    assert failed.code == 6
+    assert failed.stderr.startswith("error: download of ") and failed.stderr.count("\n") == 1
+    assert "Traceback" not in failed.stderr
+    assert not (tmp_path / STORE_NAME).exists()
+    done = cli(*args)
+    assert done.code == 0, done.stderr
+    assert f"archive sha256 {archive.sha256}" in done.stdout
+    assert server.state.ranges[-1] == "bytes=60000-"
+    assert EpisodeStore.open(tmp_path / STORE_NAME).fingerprint() == archive.fingerprint

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, err, not_available, out, print_json, progress_bar
+from vqbet_cli.cli.common import NOT_YET, not_available, out, print_json, progress_bar
 
 app = typer.Typer(
     help="Datasets: inspect, validate, import, download, replay and collect episode stores.",
@@ -184,8 +184,7 @@ def download(
 
     dataset = get_dataset(name)
     ensure_writable_target(out_dir / PurePosixPath(dataset.member).name, force)
-    err.print(f"downloading {dataset.name} from {url or dataset.url}")
-    with progress_bar("download", total=None, unit="bytes") as bar:
+    with progress_bar(f"{dataset.name} from {url or dataset.url}", total=None, unit="bytes") as bar:
         result = download_dataset(
             name,
             out_dir,

@@ -18,51 +18,31 @@ import pymunk
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-WORLD_SIZE = 512
+from vqbet_cli.envs.pusht_geometry import (
+    AGENT_RADIUS,
+    GOAL_POSE,
+    T_BAR,
+    T_KEYPOINTS,
+    T_STEM,
+    WALL_RADIUS,
+    WALL_SEGMENTS,
+    WORLD_SIZE,
+    rotation,
+    t_parts_world,
+)
+
 SIM_HZ = 100
 CONTROL_HZ = 10
 K_P, K_V = 100.0, 20.0
-AGENT_RADIUS = 15.0
 MAX_STEPS = 300
 SUCCESS_COVERAGE = 0.95
-GOAL_POSE = (256.0, 256.0, math.pi / 4)
-WALL_SEGMENTS = (
-    ((5, 506), (5, 5)),
-    ((5, 5), (506, 5)),
-    ((506, 5), (506, 506)),
-    ((5, 506), (506, 506)),
-)
-WALL_RADIUS = 2.0
-
-# The T in its body frame (scale 30): a 120 x 30 bar and a 30 x 90 stem.
-T_BAR = ((-60.0, 30.0), (60.0, 30.0), (60.0, 0.0), (-60.0, 0.0))
-T_STEM = ((-15.0, 30.0), (-15.0, 120.0), (15.0, 120.0), (15.0, 30.0))
-
-# The 9 keypoints of the demos' `keypoint` array, fixed in the block's body frame (pixels).
-# Fitted from the recorded states and keypoints (median residual 0.02 px).
-T_KEYPOINTS = np.array(
-    [
-        (9.269, 90.023),
-        (-60.992, -1.187),
-        (60.907, -1.393),
-        (-0.270, 25.544),
-        (-14.064, 122.811),
-        (39.000, 32.861),
-        (-39.955, 32.734),
-        (-16.822, 62.872),
-        (23.541, -1.700),
-    ],
-    dtype=np.float64,
-)
 OBS_DIM = 2 * len(T_KEYPOINTS) + 2
 
 
 def block_keypoints(block_pose: Sequence[float]) -> np.ndarray:
     """The 9 keypoints (9, 2) in world pixels for a block pose (x, y, angle)."""
     x, y, angle = (float(v) for v in block_pose)
-    c, s = math.cos(angle), math.sin(angle)
-    rotation = np.array([[c, -s], [s, c]])
-    return T_KEYPOINTS @ rotation.T + np.array([x, y])
+    return T_KEYPOINTS @ rotation(angle).T + np.array([x, y])
 
 
 def keypoints_from_states(states: np.ndarray) -> np.ndarray:
@@ -84,13 +64,7 @@ def observation_vector(keypoints: np.ndarray, agent_pos: Sequence[float]) -> np.
 
 def t_polygon(pose: Sequence[float]) -> Polygon:
     """The T's outline in world pixels at a pose (x, y, angle) of its body origin."""
-    x, y, angle = (float(v) for v in pose)
-    c, s = math.cos(angle), math.sin(angle)
-
-    def place(points: Sequence[tuple[float, float]]) -> Polygon:
-        return Polygon([(x + c * px - s * py, y + s * px + c * py) for px, py in points])
-
-    return unary_union([place(T_BAR), place(T_STEM)])
+    return unary_union([Polygon(part) for part in t_parts_world(pose)])
 
 
 _GOAL_POLYGON = t_polygon(GOAL_POSE)

@@ -20,7 +20,14 @@ from functools import lru_cache
 
 import numpy as np
 
-WORLD_SIZE = 512.0
+from vqbet_cli.envs.pusht_geometry import (
+    AGENT_RADIUS,
+    GOAL_POSE,
+    WALL_RADIUS,
+    WALL_SEGMENTS,
+    WORLD_SIZE,
+    t_parts_world,
+)
 
 WHITE = (255, 255, 255)
 GOAL_COLOR = (144, 238, 144)  # LightGreen
@@ -43,18 +50,12 @@ AGENT_FILL_COLOR = _light(AGENT_COLOR)  # (78, 126, 255)
 OUTLINE_RADIUS = 2.0
 AGENT_RIM = 4.0
 
-AGENT_RADIUS = 15.0
-WALL_RADIUS = 2.0
-WALL_CORNERS = ((5.0, 5.0), (506.0, 5.0), (506.0, 506.0), (5.0, 506.0))
 
 # pygame paints world coordinate c into pixel c, whose centre is at c + 0.5, so the recorded
 # frames sit half a world unit right and down of the exact geometry (e.g. the walls fill
 # rows 3-7 and 504-508 of 512). Matching it takes the demo error from 1.1 to 0.6 at size 96.
 PIXEL_OFFSET = 0.5
 
-# The T in the block's own frame: a 120x30 bar and a 30x90 stem hanging below it (+y).
-T_BAR = ((-60.0, 30.0), (60.0, 30.0), (60.0, 0.0), (-60.0, 0.0))
-T_STEM = ((-15.0, 30.0), (-15.0, 120.0), (15.0, 120.0), (15.0, 30.0))
 
 _Box = tuple[int, int, int, int]  # output-pixel rows [r0, r1) and columns [c0, c1)
 
@@ -71,14 +72,6 @@ def _sample_coords(size: int, supersample: int) -> np.ndarray:
     coords = ((np.arange(n, dtype=np.float64) + 0.5) * (WORLD_SIZE / n)).astype(np.float32)
     coords.setflags(write=False)  # shared between calls through the cache
     return coords
-
-
-def t_polygons(pose: Sequence[float]) -> list[np.ndarray]:
-    """World vertices (4, 2) of the T's bar and stem at pose (x, y, angle)."""
-    x, y, angle = (float(v) for v in pose)
-    c, s = math.cos(angle), math.sin(angle)
-    rot = np.array([[c, -s], [s, c]])
-    return [np.asarray(poly) @ rot.T + (x, y) for poly in (T_BAR, T_STEM)]
 
 
 def _pixel_box(lo: np.ndarray, hi: np.ndarray, size: int) -> _Box | None:
@@ -173,7 +166,7 @@ def _draw_t(
     fill: tuple[int, int, int],
     outline: tuple[int, int, int] | None,
 ) -> None:
-    polys = t_polygons(pose)
+    polys = t_parts_world(pose)
     pts = np.concatenate(polys)
     pad = OUTLINE_RADIUS if outline is not None else 0.0
     found = canvas.region(pts.min(axis=0) - pad, pts.max(axis=0) + pad)
@@ -212,8 +205,8 @@ def _draw_agent(canvas: _Canvas, centre: np.ndarray) -> None:
 
 
 def _draw_walls(canvas: _Canvas) -> None:
-    corners = np.asarray(WALL_CORNERS) + PIXEL_OFFSET
-    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+    for segment in WALL_SEGMENTS:
+        a, b = np.asarray(segment) + PIXEL_OFFSET
         found = canvas.region(np.minimum(a, b) - WALL_RADIUS, np.maximum(a, b) + WALL_RADIUS)
         if found is not None:
             box, xs, ys = found
@@ -229,7 +222,7 @@ def render_pusht(
     agent_pos: Sequence[float],
     block_pose: Sequence[float],
     size: int = 96,
-    goal_pose: Sequence[float] = (256.0, 256.0, math.pi / 4),
+    goal_pose: Sequence[float] = GOAL_POSE,
     supersample: int = 4,
 ) -> np.ndarray:
     """Draw the PushT scene as a (size, size, 3) uint8 RGB image.
