@@ -239,3 +239,20 @@ def test_npz_import_from_the_command_line(cli, tmp_path: Path) -> None:
     report = json.loads(cli("data", "inspect", tmp_path / "d.zarr", "--json").stdout)
     assert (report["env"], report["fps"], report["episodes"]) == ("toy", 5.0, 2)
     assert report["keys"]["obs"]["role"] == "obs"
+
+
+def test_ctrl_c_during_import_writes_nothing(
+    cli, dp_store: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from vqbet_cli.data import store as store_module
+
+    def interrupted(self, data, meta=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store_module.EpisodeStore, "append_episode", interrupted)
+    before = _snapshot(tmp_path)
+    result = cli(
+        "data", "import", dp_store, "--format", "diffusion-policy", "--out", tmp_path / "out.zarr"
+    )
+    assert result.code == 130 and result.stderr.startswith("error: interrupted")
+    assert _snapshot(tmp_path) == before

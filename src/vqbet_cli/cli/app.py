@@ -74,7 +74,9 @@ def run(argv: list[str] | None = None) -> int:
     """Run the command line and return its exit code (no sys.exit, for tests and embedding)."""
     try:
         result = app(args=argv, prog_name="vqbet", standalone_mode=False)
-        return int(result) if isinstance(result, int) else 0
+        code = int(result) if isinstance(result, int) else 0
+        # typer turns Ctrl-C into a silent 130 when it does not own the exit.
+        return _fail("interrupted", INTERRUPTED) if code == INTERRUPTED else code
     except VqbetError as exc:
         return _fail(str(exc), exc.exit_code)
     except typer.Exit as exc:
@@ -85,7 +87,7 @@ def run(argv: list[str] | None = None) -> int:
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         return _fail(message, int(getattr(exc, "exit_code", 2)))
     except KeyboardInterrupt:
-        return _fail("interrupted; finished work was kept", INTERRUPTED)
+        return _fail("interrupted", INTERRUPTED)
     except Exception as exc:  # a bug: still one line, with a way to get the details
         if os.environ.get("VQBET_DEBUG"):
             traceback.print_exc()
