@@ -17,9 +17,23 @@ import sys
 import time
 
 COMMANDS = [
-    [], ["data"], ["data", "inspect"], ["data", "validate"], ["data", "import"],
-    ["data", "download"], ["data", "replay"], ["data", "collect"], ["tokenize"], ["train"],
-    ["eval"], ["rollout"], ["ablate"], ["benchmark"], ["deploy"], ["zoo"], ["zoo", "list"],
+    [],
+    ["data"],
+    ["data", "inspect"],
+    ["data", "validate"],
+    ["data", "import"],
+    ["data", "download"],
+    ["data", "replay"],
+    ["data", "collect"],
+    ["tokenize"],
+    ["train"],
+    ["eval"],
+    ["rollout"],
+    ["ablate"],
+    ["benchmark"],
+    ["deploy"],
+    ["zoo"],
+    ["zoo", "list"],
     ["quickstart"],
 ]
 
@@ -28,8 +42,9 @@ def time_help(args: list[str], repeats: int) -> list[float]:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "vqbet_cli", *args, "--help"], check=True,
-                       capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "vqbet_cli", *args, "--help"], check=True, capture_output=True
+        )
         times.append(time.perf_counter() - start)
     return times
 
@@ -39,8 +54,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     options = parser.parse_args()
-    results = {" ".join(["vqbet", *c, "--help"]): statistics.median(time_help(c, options.repeats))
-               for c in COMMANDS}
+    results = {
+        " ".join(["vqbet", *c, "--help"]): statistics.median(time_help(c, options.repeats))
+        for c in COMMANDS
+    }
     if options.json:
         print(json.dumps({"median_s": results, "worst_median_s": max(results.values())}, indent=2))
         return

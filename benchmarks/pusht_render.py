@@ -1,6 +1,6 @@
 """Render speed of the PushT rasterizer and its difference from the recorded demo frames.
 
-    python benchmarks/pusht_render.py [PATH] [--frames 200] [--json]
+python benchmarks/pusht_render.py [PATH] [--frames 200] [--json]
 """
 
 from __future__ import annotations
@@ -38,16 +38,21 @@ def main() -> None:
     index = np.linspace(0, store.n_steps - 1, options.frames).astype(int)
     states = store.read("state")[index].astype(np.float64)
     images = store.array("img").get_orthogonal_selection((index,))
-    diffs = [np.abs(render_pusht(s[:2], s[2:], size=96).astype(np.float64) - img).mean()
-             for s, img in zip(states, images, strict=True)]
+    diffs = [
+        np.abs(render_pusht(s[:2], s[2:], size=96).astype(np.float64) - img).mean()
+        for s, img in zip(states, images, strict=True)
+    ]
     report = {
         "frames": len(index),
         "mean_abs_diff_96px": float(np.mean(diffs)),
         "render_ms_p50_96px": median_ms(96, states),
         "render_ms_p50_512px": median_ms(512, states),
     }
-    print(json.dumps(report, indent=2) if options.json else
-          "\n".join(f"{k:>22}: {v:.4g}" for k, v in report.items()))
+    print(
+        json.dumps(report, indent=2)
+        if options.json
+        else "\n".join(f"{k:>22}: {v:.4g}" for k, v in report.items())
+    )
 
 
 if __name__ == "__main__":
