@@ -76,3 +76,105 @@ def replace_path(new: Path, target: Path) -> None:
         shutil.rmtree(backup, ignore_errors=True)
     else:
         backup.unlink(missing_ok=True)
+
+
+# ----- manifests and hashes -----------------------------------------------------------------
+MANIFEST = "manifest.json"
+MANIFEST_SCHEMA = 1
+
+
+def sha256_file(path: Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def content_hash(files: dict[str, str]) -> str:
+    """One hash for a set of files: sha256 over their sorted names and hashes."""
+    import hashlib
+
+    text = "\n".join(f"{name} {digest}" for name, digest in sorted(files.items()))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def write_manifest(folder: Path, kind: str, extra: dict | None = None) -> dict:
+    """Hash every file in `folder` (not sub-folders) and write its manifest atomically."""
+    import json
+    import time
+
+    from vqbet_cli import __version__
+
+    folder = Path(folder)
+    files = {
+        p.name: sha256_file(p)
+        for p in sorted(folder.iterdir())
+        if p.is_file() and p.name != MANIFEST and not p.name.startswith(".")
+    }
+    manifest = {
+        "schema_version": MANIFEST_SCHEMA,
+        "kind": kind,
+        "package_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "files": files,
+        "content_hash": content_hash(files),
+        **(extra or {}),
+    }
+    atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def read_manifest(folder: Path, kind: str | None = None, verify: bool = True) -> dict:
+    """Read a manifest and check every file it names against its hash."""
+    import json
+
+    from vqbet_cli.errors import ArtifactError
+
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise ArtifactError(f"{folder}: no {MANIFEST} (not an artefact folder)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path}: corrupt manifest ({exc})") from exc
+    if kind is not None and manifest.get("kind") != kind:
+        raise ArtifactError(f"{folder}: holds a {manifest.get('kind')!r}, expected a {kind!r}")
+    if manifest.get("schema_version", 0) > MANIFEST_SCHEMA:
+        raise ArtifactError(
+            f"{folder}: made by a newer vqbet (schema {manifest['schema_version']})"
+        )
+    if verify:
+        for name, digest in manifest.get("files", {}).items():
+            file = folder / name
+            if not file.is_file():
+                raise ArtifactError(f"{folder}: {name} is missing")
+            if sha256_file(file) != digest:
+                raise ArtifactError(
+                    f"{file}: corrupt or modified (its sha256 does not match the manifest)"
+                )
+    return manifest
+
+
+def save_tensors(path: Path, tensors: dict) -> None:
+    """safetensors file written atomically (contiguous CPU copies of the tensors)."""
+    from safetensors.torch import save
+
+    data = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+    atomic_write_bytes(Path(path), save(data))
+
+
+def load_tensors(path: Path) -> dict:
+    from safetensors.torch import load
+
+    from vqbet_cli.errors import ArtifactError
+
+    try:
+        return load(Path(path).read_bytes())
+    except FileNotFoundError as exc:
+        raise ArtifactError(f"{path}: missing") from exc
+    except Exception as exc:  # safetensors raises its own error type for damaged files
+        raise ArtifactError(f"{path}: not a readable safetensors file ({exc})") from exc

@@ -23,16 +23,12 @@ TOP_LEVEL = [
     "quickstart",
 ]
 NOT_AVAILABLE = [
-    ["tokenize", "--data", "x.zarr"],
-    ["train"],
-    ["eval"],
-    ["rollout"],
     ["ablate"],
     ["benchmark"],
     ["deploy", "--robot", "stretch"],
-    ["zoo", "list"],
     ["quickstart"],
     ["data", "collect", "--env", "pusht", "--out", "x.zarr"],
+    ["train", "--method", "bc"],
 ]
 
 

@@ -6,13 +6,12 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+HELP = """Train the residual-VQ action tokenizer on an episode store.
 
-HELP = f"""Train the residual-VQ action tokenizer on an episode store.
+Writes the tokenizer artefact into the run (weights, normaliser, config, metrics,
+manifest); a new run under ./runs is made when --run is not given.
 
-{NOT_YET}
-
-Example: vqbet tokenize --data kitchen.zarr --codebook-size 16 --layers 2 --chunk 1"""
+Example: vqbet tokenize --data pusht.zarr --run runs/pusht --chunk 5 --layers 2"""
 
 
 def register(app: typer.Typer) -> None:
@@ -20,13 +19,33 @@ def register(app: typer.Typer) -> None:
 
 
 def tokenize(
-    data: Path = typer.Option(..., "--data", help="Episode store to train on."),
-    run: Path = typer.Option(None, "--run", help="Run directory for the artefacts."),
-    config: Path = typer.Option(None, "--config", help="Tokenizer config (YAML)."),
-    codebook_size: int = typer.Option(16, "--codebook-size", help="Codes per layer (K)."),
-    layers: int = typer.Option(2, "--layers", help="Residual layers (N_q)."),
-    chunk: int = typer.Option(1, "--chunk", help="Action chunk length (n)."),
+    data: Path = typer.Option(None, "--data", help="Episode store to train on."),
+    run: Path = typer.Option(None, "--run", help="Run directory (default: a new one)."),
+    config: Path = typer.Option(None, "--config", help="Run config (YAML)."),
+    codebook_size: int = typer.Option(None, "--codebook-size", help="Codes per layer (K)."),
+    layers: int = typer.Option(None, "--layers", help="Residual layers (N_q; 1 = plain VQ)."),
+    chunk: int = typer.Option(None, "--chunk", help="Action chunk length (n)."),
     steps: int = typer.Option(None, "--steps", help="Training steps."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
+    seed: int = typer.Option(None, "--seed", help="Random seed."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing tokenizer."),
 ) -> None:
-    raise not_available("tokenize", "the residual-VQ tokenizer is planned for the next release")
+    from vqbet_cli.cli.train import run_stages
+
+    run_stages(
+        "vq",
+        run=run,
+        data=data,
+        config=config,
+        device=device,
+        resume=resume,
+        force=force,
+        tokenizer={
+            "codebook_size": codebook_size,
+            "layers": layers,
+            "chunk": chunk,
+            "steps": steps,
+            "seed": seed,
+        },
+    )

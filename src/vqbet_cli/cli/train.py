@@ -1,18 +1,22 @@
-"""`vqbet train`: train the tokenizer and the GPT policy (and baselines)."""
+"""`vqbet train`: train the tokenizer and the GPT policy."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+from vqbet_cli.cli.common import err, out
 
-HELP = f"""Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt) or both.
+HELP = """Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt) or both (all).
 
-{NOT_YET}
+--stage gpt loads the run's tokenizer, frozen, and refuses one whose hash is not the one
+the run recorded. Checkpoints are written every `checkpoint_every` steps; --resume
+continues from the last one and gives the same result as an uninterrupted run.
 
-Example: vqbet train --stage gpt --run runs/pusht --steps 20000"""
+Example: vqbet train --stage all --data pusht.zarr --run runs/pusht --steps 20000"""
 
 
 def register(app: typer.Typer) -> None:
@@ -21,18 +25,94 @@ def register(app: typer.Typer) -> None:
 
 def train(
     stage: str = typer.Option("all", "--stage", help="vq, gpt or all."),
-    run: Path = typer.Option(None, "--run", help="Run directory."),
+    run: Path = typer.Option(None, "--run", help="Run directory (default: newest, or new)."),
     data: Path = typer.Option(None, "--data", help="Episode store to train on."),
-    config: Path = typer.Option(None, "--config", help="Training config (YAML)."),
-    method: str = typer.Option(
-        "vqbet", "--method", help="vqbet, bc, bet, diffusion-c, diffusion-t."
-    ),
-    steps: int = typer.Option(None, "--steps", help="Training steps."),
-    batch_size: int = typer.Option(None, "--batch-size", help="Batch size."),
+    config: Path = typer.Option(None, "--config", help="Run config (YAML)."),
+    method: str = typer.Option("vqbet", "--method", help="vqbet (baselines come later)."),
+    steps: int = typer.Option(None, "--steps", help="Policy training steps."),
+    batch_size: int = typer.Option(None, "--batch-size", help="Policy batch size."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint."),
-    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    seed: int = typer.Option(None, "--seed", help="Random seed."),
+    force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
-    raise not_available(
-        "train", "the GPT policy and its training loop are planned for the next release"
+    from vqbet_cli.errors import NotAvailableError, UsageError
+
+    if stage not in ("vq", "gpt", "all"):
+        raise UsageError(f"--stage must be vq, gpt or all, not '{stage}'")
+    if method != "vqbet":
+        raise NotAvailableError(
+            f"--method {method}: baselines are not available in this version yet"
+        )
+    run_stages(
+        stage,
+        run=run,
+        data=data,
+        config=config,
+        device=device,
+        resume=resume,
+        force=force,
+        train={"steps": steps, "batch_size": batch_size, "seed": seed},
     )
+
+
+def run_stages(
+    stage: str,
+    *,
+    run: Path | None,
+    data: Path | None,
+    config: Path | None,
+    device: str,
+    resume: bool,
+    force: bool,
+    **overrides: dict[str, Any],
+) -> None:
+    """Resolve the run and config, then train the requested stages in order."""
+    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.cli.runopts import build_config, resolve_run
+    from vqbet_cli.train.runs import POLICY, TOKENIZER, new_run_dir, save_run_config
+    from vqbet_cli.train.stages import train_policy, train_tokenizer
+
+    if run is None and stage != "gpt" and data is not None:
+        run = new_run_dir(None, data)
+        err.print(f"new run: {run}", highlight=False)
+    run = resolve_run(run, must_exist=stage == "gpt")
+    cfg = build_config(run, data, config, overrides)
+    if not resume:
+        if stage in ("vq", "all"):
+            ensure_writable_target(run / TOKENIZER / "manifest.json", force)
+        if stage in ("gpt", "all"):
+            ensure_writable_target(run / POLICY / "manifest.json", force)
+    save_run_config(run, cfg)
+    summary: dict[str, Any] = {"run": str(run)}
+    if stage in ("vq", "all"):
+        metrics = train_tokenizer(run, cfg, device, resume=resume)
+        summary["tokenizer"] = {k: metrics[k] for k in ("train", "holdout") if k in metrics}
+        _print_tokenizer(metrics)
+    if stage in ("gpt", "all"):
+        metrics = train_policy(run, cfg, device, resume=resume)
+        summary["policy"] = metrics
+        out.print(
+            f"policy: {metrics['training']['steps']} steps in "
+            f"{metrics['training']['seconds']:.0f} s "
+            f"({metrics['training']['samples_per_s']:.0f} samples/s), final loss "
+            f"{metrics['final'].get('loss', float('nan')):.4f}",
+            highlight=False,
+        )
+    out.print(f"wrote {run}", highlight=False)
+    (run / "last_train.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def _print_tokenizer(metrics: dict[str, Any]) -> None:
+    for split in ("train", "holdout"):
+        if split in metrics:
+            m = metrics[split]
+            usage = ", ".join(
+                f"{layer['codes_used']} codes (perplexity {layer['perplexity']:.1f})"
+                for layer in m["layers"]
+            )
+            out.print(
+                f"tokenizer {split}: L1 {m['recon_l1']:.3f} per dimension, layers: {usage}; "
+                f"{m['distinct_code_combinations']} code combinations",
+                highlight=False,
+            )

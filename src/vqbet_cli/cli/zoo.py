@@ -2,24 +2,96 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+from vqbet_cli.cli.common import out, print_json
 
 app = typer.Typer(
-    help=f"Trained models shipped with the package. {NOT_YET}\n\nExample: vqbet zoo list",
+    help="Trained models shipped with the package; use one anywhere a policy is taken as "
+    "zoo:NAME.\n\nExample: vqbet zoo list",
     no_args_is_help=True,
 )
 
 
-@app.command("list", help=f"List the models in the zoo.\n\n{NOT_YET}\n\nExample: vqbet zoo list")
-def list_models() -> None:
-    raise not_available("zoo list", "no trained model ships with this version")
+def _models() -> dict[str, dict]:
+    from vqbet_cli.models.policy import zoo_root
+
+    root = zoo_root()
+    found = {}
+    for folder in sorted(root.iterdir()) if root.is_dir() else []:
+        card = folder / "card.json"
+        if (folder / "policy").is_dir() and card.exists():
+            found[folder.name] = {"path": str(folder), **json.loads(card.read_text())}
+    return found
+
+
+@app.command("list", help="List the models in the zoo.\n\nExample: vqbet zoo list")
+def list_models(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    models = _models()
+    if as_json:
+        print_json(models)
+        return
+    if not models:
+        out.print("the zoo is empty")
+        return
+    from rich.table import Table
+
+    table = Table("name", "env", "description", "final coverage")
+    for name, card in models.items():
+        metric = card.get("eval", {}).get("final_coverage", {}).get("mean")
+        table.add_row(
+            f"zoo:{name}",
+            card.get("env", "-"),
+            card.get("description", ""),
+            "-" if metric is None else f"{metric:.3f}",
+        )
+    out.print(table)
+
+
+@app.command(
+    "add",
+    help="Package a trained run as a zoo model (for maintainers): copies its "
+    "artefacts, verified, and writes its card.\n\n"
+    "Example: vqbet zoo add runs/zoo-pusht --name pusht --out zoo/pusht "
+    "--eval runs/zoo-pusht/eval/ID/metrics.json",
+)
+def add(
+    run: Path = typer.Argument(..., help="The trained run.", show_default=False),
+    name: str = typer.Option(..., "--name", help="Zoo name."),
+    dest: Path = typer.Option(..., "--out", help="The zoo folder to write."),
+    description: str = typer.Option("", "--description", help="One line about the model."),
+    command: list[str] = typer.Option([], "--command", help="A command that made it (repeat)."),
+    evals: list[Path] = typer.Option([], "--eval", help="An eval metrics.json (repeat)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing zoo folder."),
+) -> None:
+    from vqbet_cli.zoo_export import export_run
+
+    export_run(
+        run, dest, name=name, description=description, commands=command, evals=evals, force=force
+    )
+    out.print(f"wrote {dest}", highlight=False)
 
 
 @app.command(
     "show",
-    help=f"Show a zoo model's config and metrics.\n\n{NOT_YET}\n\nExample: vqbet zoo show pusht",
+    help="Show a zoo model's card: data, config, metrics and the commands "
+    "that made it.\n\nExample: vqbet zoo show pusht",
 )
-def show(name: str = typer.Argument(..., help="Model name.", show_default=False)) -> None:
-    raise not_available("zoo show", "no trained model ships with this version")
+def show(
+    name: str = typer.Argument(..., help="Model name.", show_default=False),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    from vqbet_cli.errors import UnknownNameError
+
+    models = _models()
+    key = name.removeprefix("zoo:")
+    if key not in models:
+        raise UnknownNameError("zoo model", key, list(models))
+    card = models[key]
+    if as_json:
+        print_json(card)
+        return
+    out.print_json(json.dumps(card))

@@ -1,0 +1,159 @@
+"""One dataclass per stage, validated, saved beside its artefact as YAML.
+
+Defaults are the paper's PushT settings where the paper gives them; fields whose value
+differs from the paper say so and why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from vqbet_cli.errors import UsageError
+
+T = TypeVar("T")
+
+
+@dataclass
+class TokenizerConfig:
+    """Residual-VQ action tokenizer (stage 1)."""
+
+    chunk: int = 5  # action chunk length n
+    layers: int = 2  # residual VQ layers N_q
+    codebook_size: int = 16  # codes per layer K
+    latent_dim: int = 512
+    # 256 rather than the authors' 128: measured lower held-out reconstruction error on PushT.
+    hidden_dim: int = 256
+    ema_decay: float = 0.8
+    commitment_weight: float = 1.0
+    kmeans_init: bool = True
+    # A code whose EMA usage falls below this many assignments per batch is re-seeded.
+    dead_code_threshold: float = 1e-3
+    steps: int = 6000
+    batch_size: int = 1024
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    holdout_fraction: float = 0.1  # share of episodes kept out for the held-out metrics
+    seed: int = 0
+
+    def validate(self) -> None:
+        _positive(
+            self,
+            "chunk",
+            "layers",
+            "codebook_size",
+            "latent_dim",
+            "hidden_dim",
+            "steps",
+            "batch_size",
+        )
+        if not 0.0 < self.ema_decay < 1.0:
+            raise UsageError("ema_decay must be in (0, 1)")
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise UsageError("holdout_fraction must be in [0, 1)")
+
+
+@dataclass
+class PolicyConfig:
+    """GPT policy over an observation window, with code and offset heads (stage 2)."""
+
+    obs_window: int = 5  # h
+    n_layer: int = 6
+    n_head: int = 6
+    n_embd: int = 120
+    dropout: float = 0.1
+    beta: float = 0.1  # weight of the secondary codes' focal loss
+    primary_weight: float = 1.0
+    # Offsets are learnt in normalised action units (std 1, ~100 px on PushT), where an L1 of
+    # 0.01 is a pixel; 10 brings them to the scale of the code losses.
+    offset_weight: float = 10.0
+    focal_gamma: float = 2.0
+    autoregressive: bool = False  # secondary codes conditioned on the primary
+    offset: bool = True
+    head_hidden: int = 256
+
+    def validate(self) -> None:
+        _positive(self, "obs_window", "n_layer", "n_head", "n_embd", "head_hidden")
+        if self.n_embd % self.n_head:
+            raise UsageError("n_embd must be a multiple of n_head")
+
+
+@dataclass
+class TrainConfig:
+    """The policy's optimisation."""
+
+    steps: int = 20000
+    batch_size: int = 256
+    # Above the paper's 5.5e-5: the CPU budget allows ~300 epochs, not the paper's 2000.
+    lr: float = 3e-4
+    weight_decay: float = 2e-4
+    warmup_steps: int = 500
+    grad_clip: float = 1.0
+    checkpoint_every: int = 2000
+    log_every: int = 50
+    holdout_fraction: float = 0.0
+    seed: int = 0
+
+    def validate(self) -> None:
+        _positive(self, "steps", "batch_size", "checkpoint_every", "log_every")
+
+
+@dataclass
+class RunConfig:
+    """Everything a run was made with."""
+
+    data: str = ""
+    tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def validate(self) -> None:
+        self.tokenizer.validate()
+        self.policy.validate()
+        self.train.validate()
+
+
+def _positive(cfg: object, *names: str) -> None:
+    for name in names:
+        if getattr(cfg, name) < 1:
+            raise UsageError(f"{type(cfg).__name__}.{name} must be >= 1")
+
+
+def to_dict(cfg: object) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)  # type: ignore[call-overload]
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None) -> T:
+    """Build a config from a mapping, refusing unknown fields (typos must not pass silently)."""
+    data = dict(data or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise UsageError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
+    values = {}
+    for name, value in data.items():
+        sub = fields[name].default_factory  # type: ignore[misc]
+        if dataclasses.is_dataclass(sub) and isinstance(value, dict):
+            value = from_dict(sub, value)  # type: ignore[arg-type]
+        values[name] = value
+    return cls(**values)
+
+
+def load_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except FileNotFoundError as exc:
+        raise UsageError(f"{path}: no such config file") from exc
+    except yaml.YAMLError as exc:
+        raise UsageError(f"{path}: not valid YAML ({exc})") from exc
+    if data is not None and not isinstance(data, dict):
+        raise UsageError(f"{path}: a config must be a mapping")
+    return data or {}
+
+
+def dump_yaml(data: dict[str, Any]) -> str:
+    return yaml.safe_dump(data, sort_keys=False)

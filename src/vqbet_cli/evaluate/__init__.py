@@ -1,0 +1,1 @@
+"""Evaluation: closed-loop rollouts of a policy and their metrics."""

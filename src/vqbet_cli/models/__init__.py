@@ -1,0 +1,1 @@
+"""The models: residual-VQ tokenizer, GPT, heads and the VQ-BeT policy."""

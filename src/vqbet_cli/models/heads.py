@@ -1,0 +1,93 @@
+"""Code heads (one categorical per VQ layer), the offset head, and the focal loss."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -> torch.Tensor:
+    """Mean of -(1 - p_t)^gamma log p_t over rows of logits (N, K) with targets (N,)."""
+    log_p = F.log_softmax(logits, dim=-1).gather(1, target[:, None]).squeeze(1)
+    return (-((1 - log_p.exp()) ** gamma) * log_p).mean()
+
+
+def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(inp, hidden),
+        nn.GELU(),
+        nn.Linear(hidden, hidden),
+        nn.GELU(),
+        nn.Linear(hidden, out),
+    )
+
+
+class CodeHeads(nn.Module):
+    """Logits for each VQ layer's code.
+
+    Independent: every layer's logits come from the features alone. Autoregressive: layer l
+    also sees the (one-hot) codes of layers < l, so the secondary code can depend on the
+    primary one.
+    """
+
+    def __init__(
+        self, features: int, layers: int, codebook_size: int, hidden: int, autoregressive: bool
+    ) -> None:
+        super().__init__()
+        self.layers, self.codebook_size, self.autoregressive = layers, codebook_size, autoregressive
+        self.heads = nn.ModuleList(
+            _mlp(features + (layer * codebook_size if autoregressive else 0), hidden, codebook_size)
+            for layer in range(layers)
+        )
+
+    def logits(
+        self, features: torch.Tensor, codes: torch.Tensor | None = None
+    ) -> list[torch.Tensor]:
+        """Teacher-forced logits per layer: features (N, F), codes (N, N_q) for the inputs."""
+        out = []
+        for layer, head in enumerate(self.heads):
+            inp = features
+            if self.autoregressive and layer:
+                inp = torch.cat([features, self._onehot(codes[:, :layer])], dim=-1)  # type: ignore[index]
+            out.append(head(inp))
+        return out
+
+    def sample(
+        self, features: torch.Tensor, temperature: float, generator: torch.Generator | None
+    ) -> torch.Tensor:
+        """Codes (N, N_q): multinomial at `temperature`, or argmax when it is 0."""
+        codes: list[torch.Tensor] = []
+        for layer, head in enumerate(self.heads):
+            inp = features
+            if self.autoregressive and layer:
+                inp = torch.cat([features, self._onehot(torch.stack(codes, 1))], dim=-1)
+            logits = head(inp)
+            if temperature <= 0:
+                code = logits.argmax(dim=-1)
+            else:
+                probs = F.softmax(logits / temperature, dim=-1)
+                code = torch.multinomial(probs, 1, generator=generator).squeeze(1)
+            codes.append(code)
+        return torch.stack(codes, dim=1)
+
+    def _onehot(self, codes: torch.Tensor) -> torch.Tensor:
+        return F.one_hot(codes, self.codebook_size).flatten(1).to(torch.get_default_dtype())
+
+
+class OffsetHead(nn.Module):
+    """A continuous correction of the decoded chunk for every (layer, code); the offsets of
+    the chosen codes are summed, so the correction depends on the codes picked."""
+
+    def __init__(
+        self, features: int, layers: int, codebook_size: int, flat_action: int, hidden: int
+    ) -> None:
+        super().__init__()
+        self.layers, self.codebook_size, self.flat_action = layers, codebook_size, flat_action
+        self.net = _mlp(features, hidden, layers * codebook_size * flat_action)
+
+    def forward(self, features: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
+        """Offsets (N, n*A) for features (N, F) and chosen codes (N, N_q)."""
+        table = self.net(features).view(-1, self.layers, self.codebook_size, self.flat_action)
+        index = codes[:, :, None, None].expand(-1, -1, 1, self.flat_action)
+        return table.gather(2, index).squeeze(2).sum(dim=1)

@@ -1,0 +1,79 @@
+"""The action tokenizer: MLP encoder, residual VQ, MLP decoder over action chunks."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vqbet_cli.config import TokenizerConfig
+from vqbet_cli.models.normalize import Normalizer
+from vqbet_cli.models.rvq import ResidualVQ
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class ActionTokenizer(nn.Module):
+    """Maps an action chunk (n, A) in environment units to N_q codes and back.
+
+    Chunks are normalised per action dimension before the encoder; `decode` returns
+    normalised chunks and `to_actions` turns them back into environment units.
+    """
+
+    def __init__(self, cfg: TokenizerConfig, action_dim: int) -> None:
+        super().__init__()
+        self.cfg, self.action_dim = cfg, action_dim
+        flat = cfg.chunk * action_dim
+        self.normalizer = Normalizer(action_dim)
+        self.encoder = mlp([flat, cfg.hidden_dim, cfg.hidden_dim, cfg.latent_dim])
+        self.decoder = mlp([cfg.latent_dim, cfg.hidden_dim, cfg.hidden_dim, flat])
+        self.rvq = ResidualVQ(
+            cfg.layers,
+            cfg.codebook_size,
+            cfg.latent_dim,
+            cfg.ema_decay,
+            cfg.kmeans_init,
+            cfg.dead_code_threshold,
+        )
+
+    def _flat(self, chunks: torch.Tensor) -> torch.Tensor:
+        return self.normalizer(chunks).reshape(*chunks.shape[:-2], -1)
+
+    def forward(
+        self, chunks: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Training loss for chunks (B, n, A): L1 reconstruction + weighted commitment."""
+        target = self._flat(chunks)
+        z_q, codes, commitment = self.rvq(self.encoder(target), generator=generator)
+        recon = self.decoder(z_q)
+        l1 = F.l1_loss(recon, target)
+        loss = l1 + self.cfg.commitment_weight * commitment
+        return loss, {"l1_norm": l1.detach(), "commitment": commitment.detach(), "codes": codes}
+
+    @torch.no_grad()
+    def encode(self, chunks: torch.Tensor) -> torch.Tensor:
+        """Codes (..., N_q) of chunks (..., n, A) in environment units."""
+        flat = self._flat(chunks)
+        shape = flat.shape[:-1]
+        _, codes, _ = self.rvq(self.encoder(flat.reshape(-1, flat.shape[-1])), update=False)
+        return codes.reshape(*shape, -1)
+
+    def decode(self, codes: torch.Tensor) -> torch.Tensor:
+        """Normalised flat chunks (..., n*A) decoded from codes (..., N_q)."""
+        return self.decoder(self.rvq.decode_codes(codes))
+
+    def to_actions(self, flat_norm: torch.Tensor) -> torch.Tensor:
+        """Normalised flat chunks (..., n*A) -> chunks (..., n, A) in environment units."""
+        chunk = flat_norm.reshape(*flat_norm.shape[:-1], self.cfg.chunk, self.action_dim)
+        return self.normalizer.inverse(chunk)
+
+    @torch.no_grad()
+    def reconstruct(self, chunks: torch.Tensor) -> torch.Tensor:
+        return self.to_actions(self.decode(self.encode(chunks)))

@@ -1,0 +1,90 @@
+"""VQ-BeT: a GPT over observations predicting residual-VQ codes and an offset."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vqbet_cli.config import PolicyConfig
+from vqbet_cli.models.gpt import GPT
+from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
+from vqbet_cli.models.normalize import Normalizer
+from vqbet_cli.models.tokenizer import ActionTokenizer
+
+
+class VQBeT(nn.Module):
+    """The trainable part of the policy; the tokenizer is held frozen beside it."""
+
+    def __init__(self, cfg: PolicyConfig, obs_dim: int, tokenizer: ActionTokenizer) -> None:
+        super().__init__()
+        self.cfg, self.obs_dim = cfg, obs_dim
+        tcfg = tokenizer.cfg
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.gpt = GPT(obs_dim, cfg.obs_window, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
+        self.code_heads = CodeHeads(
+            cfg.n_embd, tcfg.layers, tcfg.codebook_size, cfg.head_hidden, cfg.autoregressive
+        )
+        self.offset_head = (
+            OffsetHead(
+                cfg.n_embd,
+                tcfg.layers,
+                tcfg.codebook_size,
+                tcfg.chunk * tokenizer.action_dim,
+                cfg.head_hidden,
+            )
+            if cfg.offset
+            else None
+        )
+        # Not a submodule: the tokenizer's weights are saved in their own artefact.
+        self.__dict__["tokenizer"] = tokenizer
+        tokenizer.requires_grad_(False)
+
+    @property
+    def tokenizer(self) -> ActionTokenizer:
+        return self.__dict__["tokenizer"]
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
+        return self.gpt(self.obs_normalizer(obs))
+
+    def loss(
+        self, obs: torch.Tensor, chunks: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A)."""
+        feats = self.features(obs).flatten(0, 1)  # (B*h, C)
+        target_chunks = chunks.flatten(0, 1)  # (B*h, n, A)
+        tok = self.tokenizer
+        codes = tok.encode(target_chunks)  # (B*h, N_q)
+        logits = self.code_heads.logits(feats, codes)
+        code_losses = [
+            focal_loss(lg, codes[:, i], self.cfg.focal_gamma) for i, lg in enumerate(logits)
+        ]
+        loss = self.cfg.primary_weight * code_losses[0]
+        loss = loss + self.cfg.beta * sum(code_losses[1:], torch.zeros(()))
+        metrics = {f"code{i}_focal": float(v.detach()) for i, v in enumerate(code_losses)}
+        with torch.no_grad():
+            metrics["code0_acc"] = float((logits[0].argmax(-1) == codes[:, 0]).float().mean())
+            decoded = tok.decode(codes)  # normalised flat chunks from the true codes
+        target = tok.normalizer(target_chunks).flatten(1)
+        if self.offset_head is not None:
+            offset = self.offset_head(feats, codes)
+            offset_loss = F.l1_loss(decoded + offset, target)
+            loss = loss + self.cfg.offset_weight * offset_loss
+            metrics["offset_l1"] = float(offset_loss.detach())
+        metrics["vq_l1"] = float(F.l1_loss(decoded, target))
+        metrics["loss"] = float(loss.detach())
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict(
+        self, obs: torch.Tensor, temperature: float = 1.0, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action chunks (B, n, A) in environment units and their codes (B, N_q), from the
+        last position of observation windows (B, h, O)."""
+        feats = self.features(obs)[:, -1]
+        codes = self.code_heads.sample(feats, temperature, generator)
+        flat = self.tokenizer.decode(codes)
+        if self.offset_head is not None:
+            flat = flat + self.offset_head(feats, codes)
+        return self.tokenizer.to_actions(flat), codes

@@ -1,0 +1,1 @@
+"""Training: the data a stage learns from, the shared loop, checkpoints and resume."""

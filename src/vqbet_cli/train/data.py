@@ -1,0 +1,142 @@
+"""What the stages train on: action chunks and observation windows, as index arithmetic."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.data.windows import window_step_indices
+from vqbet_cli.errors import DataError
+
+
+@dataclass
+class Demonstrations:
+    """Observations and actions of a store, in memory, with its episode boundaries."""
+
+    obs: np.ndarray  # (N, O) float32
+    actions: np.ndarray  # (N, A) float32
+    episode_ends: np.ndarray  # (E,) int64
+    fingerprint: str
+    env: str | None
+    path: str
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episode_ends)
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.obs.shape[1])
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.actions.shape[1])
+
+
+def _role_key(store: EpisodeStore, role: str, fallback: str) -> str:
+    keys = store.role(role)
+    if len(keys) > 1:
+        raise DataError(f"{store.path}: several {role} keys {keys}; this version takes one")
+    if keys:
+        return keys[0]
+    if fallback in store.keys:
+        return fallback
+    raise DataError(f"{store.path}: no {role} key (attribute {role}_keys, or a key '{fallback}')")
+
+
+def load_demonstrations(path: Path | str) -> Demonstrations:
+    """Read a store's observation and action keys, refusing non-finite values."""
+    store = EpisodeStore.open(path)
+    obs_key, action_key = _role_key(store, "obs", "obs"), _role_key(store, "action", "action")
+    arrays = {}
+    for key in (obs_key, action_key):
+        value = store.read(key).astype(np.float32)
+        value = value.reshape(len(value), -1)
+        bad = ~np.isfinite(value).all(axis=1)
+        if bad.any():
+            raise DataError(f"{path}: data/{key} holds NaN or inf at step {int(np.argmax(bad))}")
+        arrays[key] = value
+    return Demonstrations(
+        obs=arrays[obs_key],
+        actions=arrays[action_key],
+        episode_ends=store.episode_ends,
+        fingerprint=store.fingerprint(),
+        env=store.env,
+        path=str(path),
+    )
+
+
+def split_episodes(
+    n_episodes: int, holdout_fraction: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Episode indices for training and held out, a fixed random split for a seed."""
+    order = np.random.default_rng(seed).permutation(n_episodes)
+    n_hold = int(round(n_episodes * holdout_fraction))
+    if holdout_fraction > 0 and n_hold == 0 and n_episodes > 1:
+        n_hold = 1
+    return np.sort(order[n_hold:]), np.sort(order[:n_hold])
+
+
+def step_windows(episode_ends: np.ndarray, episodes: np.ndarray) -> np.ndarray:
+    """(episode, step) rows for every step of the chosen episodes."""
+    lengths = np.diff(np.concatenate([[0], episode_ends]))
+    rows = [np.stack([np.full(lengths[e], e), np.arange(lengths[e])], axis=1) for e in episodes]
+    return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+
+
+def chunk_indices(episode_ends: np.ndarray, windows: np.ndarray, chunk: int) -> np.ndarray:
+    """Global indices (N, chunk) of the action chunk starting at each (episode, step);
+    past the episode's end the last action repeats."""
+    return window_step_indices(episode_ends, windows, chunk)
+
+
+def policy_indices(
+    episode_ends: np.ndarray, windows: np.ndarray, obs_window: int, chunk: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """For windows ending at each (episode, step): observation indices (N, h) and, for each
+    of the h positions, its action chunk's indices (N, h, n). The first observation repeats
+    before the episode's start, the last action after its end."""
+    starts = windows.copy()
+    starts[:, 1] -= obs_window - 1
+    obs_idx = window_step_indices(episode_ends, starts, obs_window)
+    positions = np.repeat(starts, obs_window, axis=0)
+    positions[:, 1] += np.tile(np.arange(obs_window), len(starts))
+    act_idx = window_step_indices(episode_ends, positions, chunk)
+    return obs_idx, act_idx.reshape(len(starts), obs_window, chunk)
+
+
+class BatchSampler:
+    """Random batches of rows drawn with a torch generator whose state can be saved."""
+
+    def __init__(self, n: int, batch_size: int, seed: int) -> None:
+        if n == 0:
+            raise DataError("no training samples: the data has no steps in the training split")
+        self.n, self.batch_size = n, batch_size
+        self.generator = torch.Generator().manual_seed(seed)
+        self._order = torch.empty(0, dtype=torch.long)
+        self._pos = 0
+
+    def next(self) -> torch.Tensor:
+        """The next batch of row indices; an epoch is a fresh permutation."""
+        if self._pos + self.batch_size > len(self._order):
+            self._order = torch.randperm(self.n, generator=self.generator)
+            self._pos = 0
+        batch = self._order[self._pos : self._pos + self.batch_size]
+        self._pos += self.batch_size
+        return batch
+
+    def state(self) -> dict[str, torch.Tensor]:
+        return {
+            "generator": self.generator.get_state(),
+            "order": self._order.clone(),
+            "pos": torch.tensor(self._pos),
+        }
+
+    def load_state(self, state: dict[str, torch.Tensor]) -> None:
+        self.generator.set_state(state["generator"])
+        self._order = state["order"].clone()
+        self._pos = int(state["pos"])

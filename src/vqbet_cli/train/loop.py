@@ -1,0 +1,155 @@
+"""The training loop every stage shares: steps, schedule, progress, log, checkpoints, resume."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from vqbet_cli.artifacts import atomic_write_text
+from vqbet_cli.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from vqbet_cli.train.data import BatchSampler
+
+StepFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, float]]]
+
+
+@dataclass
+class LoopResult:
+    steps: int
+    seconds: float  # training wall time, summed over resumed sessions
+    samples_per_s: float
+    last_metrics: dict[str, float]
+
+
+def cosine_lr(base: float, step: int, total: int, warmup: int) -> float:
+    """Linear warm-up, then cosine decay to a tenth of the base rate."""
+    if step < warmup:
+        return base * (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def _trim_log(log_path: Path, step: int) -> None:
+    # A resumed run rewrites the steps after its checkpoint; drop their old lines.
+    if not log_path.exists():
+        return
+    kept = [
+        line
+        for line in log_path.read_text().splitlines()
+        if line.strip() and json.loads(line)["step"] <= step
+    ]
+    atomic_write_text(log_path, "".join(f"{line}\n" for line in kept))
+
+
+def train_loop(
+    *,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    sampler: BatchSampler,
+    step_fn: StepFn,
+    steps: int,
+    lr: float,
+    warmup: int,
+    grad_clip: float,
+    checkpoint_dir: Path,
+    checkpoint_every: int,
+    log_path: Path,
+    log_every: int,
+    resume: bool,
+    description: str,
+) -> LoopResult:
+    """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates."""
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from vqbet_cli.cli.common import err
+
+    start_step, elapsed = 0, 0.0
+    if resume and (ckpt := latest_checkpoint(checkpoint_dir)) is not None:
+        start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer)
+        sampler.load_state(sampler_state)
+        elapsed = float(extra.get("elapsed_s", 0.0))
+        _trim_log(log_path, start_step)
+    elif log_path.exists():
+        log_path.unlink()
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    metrics: dict[str, float] = {}
+    step = start_step
+    session_start = time.perf_counter()
+    columns = [
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+    ]
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            checkpoint_dir,
+            step,
+            model,
+            optimizer,
+            sampler.state(),
+            {"elapsed_s": elapsed + time.perf_counter() - session_start},
+        )
+
+    model.train()
+    with (
+        open(log_path, "a") as log,
+        Progress(*columns, console=err, transient=True, disable=not err.is_terminal) as bar,
+    ):
+        task = bar.add_task(description, total=steps, completed=step, info="")
+        try:
+            while step < steps:
+                for group in optimizer.param_groups:
+                    group["lr"] = cosine_lr(lr, step, steps, warmup)
+                loss, metrics = step_fn(sampler.next())
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+                optimizer.step()
+                step += 1
+                run_s = elapsed + time.perf_counter() - session_start
+                rate = (
+                    (step - start_step)
+                    * sampler.batch_size
+                    / max(1e-9, time.perf_counter() - session_start)
+                )
+                if step % log_every == 0 or step == steps:
+                    record = {
+                        "step": step,
+                        "lr": optimizer.param_groups[0]["lr"],
+                        "samples_per_s": round(rate, 1),
+                        "elapsed_s": round(run_s, 2),
+                        **{k: round(v, 6) for k, v in metrics.items()},
+                    }
+                    log.write(json.dumps(record) + "\n")
+                    log.flush()
+                bar.update(
+                    task,
+                    completed=step,
+                    info=f"loss {metrics.get('loss', float('nan')):.4f} {rate:.0f} samples/s",
+                )
+                if step % checkpoint_every == 0 or step == steps:
+                    checkpoint()
+        except KeyboardInterrupt:
+            checkpoint()
+            raise
+    seconds = elapsed + time.perf_counter() - session_start
+    done = steps - start_step
+    session = time.perf_counter() - session_start
+    return LoopResult(steps, seconds, done * sampler.batch_size / max(session, 1e-9), metrics)

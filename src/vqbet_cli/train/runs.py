@@ -1,0 +1,54 @@
+"""Run directories: `runs/<name>/` with its manifest, resolved config and stage artefacts."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from vqbet_cli.artifacts import atomic_write_text, read_manifest, write_manifest
+from vqbet_cli.config import RunConfig, dump_yaml, from_dict, load_yaml, to_dict
+from vqbet_cli.errors import ArtifactError, UsageError
+
+RUNS_ROOT = Path("runs")
+TOKENIZER, POLICY, EVAL = "tokenizer", "policy", "eval"
+
+
+def newest_run(root: Path = RUNS_ROOT) -> Path:
+    """The most recently modified run under `root`."""
+    runs = [p for p in Path(root).glob("*") if (p / "config.yaml").exists()]
+    if not runs:
+        raise UsageError(f"no runs under {root}/; pass --run or train one first")
+    return max(runs, key=lambda p: (p / "config.yaml").stat().st_mtime)
+
+
+def new_run_dir(name: str | None, data: Path, root: Path = RUNS_ROOT) -> Path:
+    stem = name or f"{Path(data).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return Path(root) / stem
+
+
+def save_run_config(run: Path, cfg: RunConfig) -> None:
+    run.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run / "config.yaml", dump_yaml(to_dict(cfg)))
+
+
+def load_run_config(run: Path) -> RunConfig:
+    path = Path(run) / "config.yaml"
+    if not path.exists():
+        raise ArtifactError(f"{run}: not a run directory (no config.yaml)")
+    cfg = from_dict(RunConfig, load_yaml(path))
+    cfg.validate()
+    return cfg
+
+
+def update_run_manifest(run: Path, **fields: object) -> dict:
+    """Rewrite the run manifest, keeping what earlier stages recorded."""
+    previous = {}
+    if (Path(run) / "manifest.json").exists():
+        previous = read_manifest(run, "run", verify=False)
+    keep = {
+        k: v
+        for k, v in previous.items()
+        if k
+        not in ("schema_version", "kind", "package_version", "created", "files", "content_hash")
+    }
+    return write_manifest(run, "run", {"name": Path(run).name, **keep, **fields})

@@ -1,0 +1,373 @@
+"""The two training stages and the artefacts they write.
+
+Stage 1 (`vq`) learns the action tokenizer and writes `tokenizer/`; stage 2 (`gpt`) loads
+that tokenizer frozen, checks its hash against the run's record, and writes `policy/`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vqbet_cli.artifacts import (
+    atomic_write_text,
+    load_tensors,
+    read_manifest,
+    save_tensors,
+    write_manifest,
+)
+from vqbet_cli.config import (
+    PolicyConfig,
+    RunConfig,
+    TokenizerConfig,
+    dump_yaml,
+    from_dict,
+    load_yaml,
+    to_dict,
+)
+from vqbet_cli.errors import ArtifactError, DataError, UsageError
+from vqbet_cli.models.tokenizer import ActionTokenizer
+from vqbet_cli.models.vqbet import VQBeT
+from vqbet_cli.train.data import (
+    BatchSampler,
+    Demonstrations,
+    chunk_indices,
+    load_demonstrations,
+    policy_indices,
+    split_episodes,
+    step_windows,
+)
+from vqbet_cli.train.loop import LoopResult, train_loop
+from vqbet_cli.train.runs import POLICY, TOKENIZER, update_run_manifest
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        if torch.cuda.is_available():
+            return torch.device("cuda")
+        if getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
+            return torch.device("mps")
+        return torch.device("cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda: no CUDA device is available on this machine")
+    if name == "mps" and not (
+        getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()
+    ):
+        raise UsageError("--device mps: no MPS device is available on this machine")
+    if name not in ("cpu", "cuda", "mps"):
+        raise UsageError(f"unknown device '{name}' (cpu, cuda, mps or auto)")
+    return torch.device(name)
+
+
+# ----- stage 1: the tokenizer ---------------------------------------------------------------
+def tokenizer_chunks(demos: Demonstrations, episodes: np.ndarray, chunk: int) -> np.ndarray:
+    idx = chunk_indices(demos.episode_ends, step_windows(demos.episode_ends, episodes), chunk)
+    return demos.actions[idx]  # (N, n, A)
+
+
+@torch.no_grad()
+def tokenizer_metrics(tok: ActionTokenizer, chunks: np.ndarray) -> dict[str, Any]:
+    """Reconstruction L1 in action units and codebook usage on `chunks` (N, n, A)."""
+    tok.eval()
+    x = torch.from_numpy(chunks)
+    codes = tok.encode(x)
+    recon = tok.to_actions(tok.decode(codes))
+    per_layer = []
+    for layer in range(codes.shape[1]):
+        counts = torch.bincount(codes[:, layer], minlength=tok.cfg.codebook_size).double()
+        p = counts / counts.sum()
+        entropy = -(p[p > 0] * p[p > 0].log()).sum()
+        per_layer.append(
+            {"codes_used": int((counts > 0).sum()), "perplexity": float(entropy.exp())}
+        )
+    combos = torch.unique(codes, dim=0).shape[0]
+    return {
+        "chunks": int(len(chunks)),
+        "recon_l1": float((recon - x).abs().mean()),
+        "recon_l1_per_dim": (recon - x).abs().mean(dim=(0, 1)).tolist(),
+        "layers": per_layer,
+        "distinct_code_combinations": int(combos),
+    }
+
+
+def train_tokenizer(
+    run: Path, cfg: RunConfig, device: str = "cpu", resume: bool = False
+) -> dict[str, Any]:
+    """Train the tokenizer on the run's data and write `run/tokenizer/`."""
+    tcfg = cfg.tokenizer
+    demos = load_demonstrations(cfg.data)
+    train_eps, hold_eps = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
+    chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
+    torch.manual_seed(tcfg.seed)
+    dev = resolve_device(device)
+    tok = ActionTokenizer(tcfg, demos.action_dim)
+    tok.normalizer.load_state_dict(
+        _fit_normalizer(
+            demos.actions[
+                np.concatenate([np.arange(s, e) for s, e in _episode_bounds(demos, train_eps)])
+            ]
+        )
+    )
+    tok.to(dev)
+    data = torch.from_numpy(chunks).to(dev)
+    sampler = BatchSampler(len(chunks), min(tcfg.batch_size, len(chunks)), tcfg.seed)
+    vq_gen = torch.Generator().manual_seed(tcfg.seed + 1)
+    optimizer = torch.optim.AdamW(
+        list(tok.encoder.parameters()) + list(tok.decoder.parameters()),
+        lr=tcfg.lr,
+        weight_decay=tcfg.weight_decay,
+    )
+    out = Path(run) / TOKENIZER
+
+    def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        loss, info = tok(data[idx], generator=vq_gen)
+        return loss, {
+            "loss": float(loss.detach()),
+            "l1_norm": float(info["l1_norm"]),
+            "commitment": float(info["commitment"]),
+        }
+
+    result = train_loop(
+        model=tok,
+        optimizer=optimizer,
+        sampler=sampler,
+        step_fn=step,
+        steps=tcfg.steps,
+        lr=tcfg.lr,
+        warmup=min(100, tcfg.steps // 10),
+        grad_clip=0.0,
+        checkpoint_dir=out / "checkpoints",
+        checkpoint_every=max(1, tcfg.steps // 4),
+        log_path=out / "log.jsonl",
+        log_every=50,
+        resume=resume,
+        description="tokenizer",
+    )
+    tok.cpu()
+    metrics = {"train": tokenizer_metrics(tok, chunks), "training": _loop_summary(result)}
+    if len(hold_eps):
+        metrics["holdout"] = tokenizer_metrics(tok, tokenizer_chunks(demos, hold_eps, tcfg.chunk))
+        metrics["holdout_episodes"] = hold_eps.tolist()
+    save_tokenizer(out, tok, metrics, demos)
+    manifest = read_manifest(out, "tokenizer")
+    update_run_manifest(
+        run,
+        data=str(cfg.data),
+        data_fingerprint=demos.fingerprint,
+        tokenizer_hash=manifest["content_hash"],
+        policy_hash=None,
+    )
+    return metrics
+
+
+def _episode_bounds(demos: Demonstrations, episodes: np.ndarray) -> list[tuple[int, int]]:
+    starts = np.concatenate([[0], demos.episode_ends[:-1]])
+    return [(int(starts[e]), int(demos.episode_ends[e])) for e in episodes]
+
+
+def _fit_normalizer(values: np.ndarray) -> dict[str, torch.Tensor]:
+    from vqbet_cli.models.normalize import Normalizer
+
+    return Normalizer.fit(values).state_dict()
+
+
+def _loop_summary(result: LoopResult) -> dict[str, float]:
+    return {
+        "steps": result.steps,
+        "seconds": round(result.seconds, 2),
+        "samples_per_s": round(result.samples_per_s, 1),
+    }
+
+
+def save_tokenizer(
+    folder: Path, tok: ActionTokenizer, metrics: dict[str, Any], demos: Demonstrations
+) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    state = tok.state_dict()
+    save_tensors(
+        folder / "weights.safetensors",
+        {k: v for k, v in state.items() if not k.startswith("normalizer.")},
+    )
+    save_tensors(
+        folder / "normalizer.safetensors",
+        {k[len("normalizer.") :]: v for k, v in state.items() if k.startswith("normalizer.")},
+    )
+    atomic_write_text(
+        folder / "config.yaml",
+        dump_yaml({"tokenizer": to_dict(tok.cfg), "action_dim": tok.action_dim}),
+    )
+    atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_manifest(folder, "tokenizer", {"data": demos.path, "data_fingerprint": demos.fingerprint})
+
+
+def load_tokenizer(folder: Path) -> tuple[ActionTokenizer, dict[str, Any]]:
+    """A tokenizer artefact, verified against its manifest."""
+    manifest = read_manifest(folder, "tokenizer")
+    spec = load_yaml(Path(folder) / "config.yaml")
+    tok = ActionTokenizer(from_dict(TokenizerConfig, spec["tokenizer"]), int(spec["action_dim"]))
+    state = load_tensors(Path(folder) / "weights.safetensors")
+    state.update(
+        {
+            f"normalizer.{k}": v
+            for k, v in load_tensors(Path(folder) / "normalizer.safetensors").items()
+        }
+    )
+    try:
+        tok.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ArtifactError(f"{folder}: weights do not fit its config ({exc})") from exc
+    tok.eval()
+    return tok, manifest
+
+
+# ----- stage 2: the policy ------------------------------------------------------------------
+def run_tokenizer(run: Path) -> tuple[ActionTokenizer, dict[str, Any]]:
+    """The run's tokenizer, refused unless its hash is the one the run recorded."""
+    folder = Path(run) / TOKENIZER
+    if not (folder / "manifest.json").exists():
+        raise ArtifactError(
+            f"{run}: the run has no tokenizer; train it first "
+            "(`vqbet train --stage vq` or `vqbet tokenize`)"
+        )
+    tok, manifest = load_tokenizer(folder)
+    recorded = read_manifest(run, "run", verify=False).get("tokenizer_hash")
+    if recorded != manifest["content_hash"]:
+        raise ArtifactError(
+            f"{folder}: its hash {manifest['content_hash'][:12]} is not the one "
+            f"the run recorded ({str(recorded)[:12]}); retrain the tokenizer"
+        )
+    return tok, manifest
+
+
+def train_policy(
+    run: Path, cfg: RunConfig, device: str = "cpu", resume: bool = False
+) -> dict[str, Any]:
+    """Train the GPT policy on the run's data with its frozen tokenizer; write `run/policy/`."""
+    pcfg, tcfg = cfg.policy, cfg.train
+    tok, tok_manifest = run_tokenizer(run)
+    demos = load_demonstrations(cfg.data)
+    if demos.action_dim != tok.action_dim:
+        raise DataError(
+            f"{cfg.data}: actions have {demos.action_dim} dimensions, the run's "
+            f"tokenizer was trained on {tok.action_dim}"
+        )
+    train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
+    windows = step_windows(demos.episode_ends, train_eps)
+    obs_idx, act_idx = policy_indices(demos.episode_ends, windows, pcfg.obs_window, tok.cfg.chunk)
+    dev = resolve_device(device)
+    torch.manual_seed(tcfg.seed)
+    model = VQBeT(pcfg, demos.obs_dim, tok)
+    train_obs = demos.obs[
+        np.concatenate([np.arange(s, e) for s, e in _episode_bounds(demos, train_eps)])
+    ]
+    model.obs_normalizer.load_state_dict(_fit_normalizer(train_obs))
+    model.to(dev)
+    tok.to(dev)
+    obs_t = torch.from_numpy(demos.obs).to(dev)
+    act_t = torch.from_numpy(demos.actions).to(dev)
+    obs_idx_t, act_idx_t = torch.from_numpy(obs_idx).to(dev), torch.from_numpy(act_idx).to(dev)
+    sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
+    optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
+    out = Path(run) / POLICY
+
+    def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        idx = idx.to(dev)
+        return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
+
+    result = train_loop(
+        model=model,
+        optimizer=optimizer,
+        sampler=sampler,
+        step_fn=step,
+        steps=tcfg.steps,
+        lr=tcfg.lr,
+        warmup=tcfg.warmup_steps,
+        grad_clip=tcfg.grad_clip,
+        checkpoint_dir=out / "checkpoints",
+        checkpoint_every=tcfg.checkpoint_every,
+        log_path=out / "log.jsonl",
+        log_every=tcfg.log_every,
+        resume=resume,
+        description="policy",
+    )
+    model.cpu()
+    tok.cpu()
+    metrics = {
+        "training": _loop_summary(result),
+        "final": result.last_metrics,
+        "params": sum(p.numel() for p in model.parameters()),
+    }
+    save_policy(out, model, metrics, demos, tok_manifest["content_hash"], cfg)
+    update_run_manifest(run, policy_hash=read_manifest(out, "policy")["content_hash"])
+    return metrics
+
+
+def _policy_optimizer(model: VQBeT, lr: float, weight_decay: float) -> torch.optim.Optimizer:
+    # Decay matrices only; biases, norms and embeddings are left alone (nanoGPT's split).
+    decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
+    no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
+    return torch.optim.AdamW(
+        [
+            {"params": decay, "weight_decay": weight_decay},
+            {"params": no_decay, "weight_decay": 0.0},
+        ],
+        lr=lr,
+        betas=(0.9, 0.95),
+    )
+
+
+def save_policy(
+    folder: Path,
+    model: VQBeT,
+    metrics: dict[str, Any],
+    demos: Demonstrations,
+    tokenizer_hash: str,
+    cfg: RunConfig,
+) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    save_tensors(folder / "weights.safetensors", model.state_dict())
+    atomic_write_text(
+        folder / "config.yaml",
+        dump_yaml(
+            {
+                "policy": to_dict(model.cfg),
+                "obs_dim": model.obs_dim,
+                "env": demos.env,
+                "fps": None,
+                "train": to_dict(cfg.train),
+            }
+        ),
+    )
+    atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_manifest(
+        folder,
+        "policy",
+        {
+            "tokenizer_hash": tokenizer_hash,
+            "data": demos.path,
+            "data_fingerprint": demos.fingerprint,
+        },
+    )
+
+
+def load_policy_model(
+    folder: Path, tok: ActionTokenizer, tokenizer_hash: str
+) -> tuple[VQBeT, dict[str, Any]]:
+    manifest = read_manifest(folder, "policy")
+    if manifest.get("tokenizer_hash") != tokenizer_hash:
+        raise ArtifactError(
+            f"{folder}: trained with tokenizer {str(manifest.get('tokenizer_hash'))[:12]},"
+            f" not the one beside it ({tokenizer_hash[:12]})"
+        )
+    spec = load_yaml(Path(folder) / "config.yaml")
+    model = VQBeT(from_dict(PolicyConfig, spec["policy"]), int(spec["obs_dim"]), tok)
+    try:
+        model.load_state_dict(load_tensors(Path(folder) / "weights.safetensors"))
+    except RuntimeError as exc:
+        raise ArtifactError(f"{folder}: weights do not fit its config ({exc})") from exc
+    model.eval()
+    return model, {**manifest, "env": spec.get("env")}

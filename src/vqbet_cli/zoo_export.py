@@ -1,0 +1,93 @@
+"""The zoo: trained models shipped with the package, each a folder with a card.
+
+A zoo entry holds `tokenizer/` and `policy/` exactly as training wrote them (minus
+checkpoints), and `card.json`: what it is, what it was trained on, how, and how it scored.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from vqbet_cli.artifacts import (
+    atomic_directory,
+    atomic_write_text,
+    ensure_writable_target,
+    read_manifest,
+)
+from vqbet_cli.errors import ArtifactError
+from vqbet_cli.models.policy import SAMPLING_FILE
+from vqbet_cli.train.runs import POLICY, TOKENIZER
+
+CARD = "card.json"
+
+
+def export_run(
+    run: Path,
+    dest: Path,
+    *,
+    name: str,
+    description: str,
+    commands: list[str],
+    evals: list[Path],
+    force: bool = False,
+) -> dict[str, Any]:
+    """Copy a trained run's artefacts into a zoo folder and write its card."""
+    run = Path(run)
+    for stage in (TOKENIZER, POLICY):
+        read_manifest(run / stage, stage)  # verified before anything is copied
+    policy_metrics = json.loads((run / POLICY / "metrics.json").read_text())
+    tok_metrics = json.loads((run / TOKENIZER / "metrics.json").read_text())
+    run_manifest = read_manifest(run, "run", verify=False)
+    card: dict[str, Any] = {
+        "name": name,
+        "description": description,
+        "env": _policy_env(run),
+        "data": run_manifest.get("data"),
+        "data_fingerprint": run_manifest.get("data_fingerprint"),
+        "tokenizer_hash": run_manifest.get("tokenizer_hash"),
+        "policy_hash": run_manifest.get("policy_hash"),
+        "training": policy_metrics.get("training"),
+        "tokenizer_training": tok_metrics.get("training"),
+        "tokenizer_holdout": tok_metrics.get("holdout"),
+        "commands": commands,
+        "evaluations": [_eval_summary(Path(p)) for p in evals],
+        "sampling": _sampling(run),
+    }
+    if card["evaluations"]:
+        card["eval"] = card["evaluations"][0]
+    # The folder may already hold the model's recipe (its config and script): only the
+    # artefacts, the run config, the sampling recommendation and the card are written.
+    dest = Path(dest)
+    ensure_writable_target(dest / CARD, force)
+    for stage in (TOKENIZER, POLICY):
+        with atomic_directory(dest / stage, force=force) as tmp:
+            shutil.copytree(
+                run / stage, tmp, dirs_exist_ok=True, ignore=shutil.ignore_patterns("checkpoints")
+            )
+    for name in ("config.yaml", SAMPLING_FILE):
+        if (run / name).exists():
+            atomic_write_text(dest / name, (run / name).read_text())
+    atomic_write_text(dest / CARD, json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def _sampling(run: Path) -> dict[str, Any]:
+    from vqbet_cli.models.policy import default_sampling
+
+    return vars(default_sampling(run))
+
+
+def _policy_env(run: Path) -> str | None:
+    from vqbet_cli.config import load_yaml
+
+    return load_yaml(run / POLICY / "config.yaml").get("env")
+
+
+def _eval_summary(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ArtifactError(f"{path}: no such evaluation (a metrics.json written by vqbet eval)")
+    metrics = json.loads(path.read_text())
+    return {k: v for k, v in metrics.items() if k != "per_episode"}

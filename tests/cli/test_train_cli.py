@@ -1,0 +1,164 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.train.conftest import TINY_CONFIG, make_store
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> tuple[Path, Path]:
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY_CONFIG)
+    return make_store(tmp_path / "tiny.zarr"), config
+
+
+def _one_line_error(result, code: int) -> None:
+    assert result.code == code, result.stderr
+    assert result.stderr.startswith("error: ") and result.stderr.count("\n") == 1
+    assert "Traceback" not in result.stderr
+
+
+def test_tokenize_train_eval_rollout_end_to_end(cli, tmp_path: Path, tiny) -> None:
+    data, config = tiny
+    run = tmp_path / "runs" / "e2e"
+    result = cli("tokenize", "--data", data, "--run", run, "--config", config, "--device", "cpu")
+    assert result.code == 0, result.stderr
+    assert "tokenizer holdout: L1" in result.stdout
+    result = cli("train", "--stage", "gpt", "--run", run, "--device", "cpu")
+    assert result.code == 0, result.stderr
+    assert (run / "policy" / "weights.safetensors").exists()
+    assert len((run / "policy" / "log.jsonl").read_text().splitlines()) == 4
+    result = cli("eval", "--run", run, "--env", "pusht", "--episodes", "2", "--json")
+    assert result.code == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    assert (metrics["env"], metrics["episodes"], metrics["seed0"]) == ("pusht", 2, 100000)
+    for key in ("final_coverage", "max_coverage", "success_rate"):
+        assert 0.0 <= metrics[key]["mean"] <= 1.0
+    assert metrics["latency_ms_p50"] > 0 and metrics["latency_ms_p99"] >= metrics["latency_ms_p50"]
+    written = list((run / "eval").glob("*/metrics.json"))
+    assert len(written) == 1
+    assert json.loads(written[0].read_text())["final_coverage"] == metrics["final_coverage"]
+    result = cli(
+        "rollout",
+        "--run",
+        run,
+        "--env",
+        "pusht",
+        "--episodes",
+        "1",
+        "--out",
+        tmp_path / "roll.zarr",
+    )
+    assert result.code == 0, result.stderr
+    report = json.loads(cli("data", "inspect", tmp_path / "roll.zarr", "--json").stdout)
+    assert report["episodes"] == 1 and report["keys"]["obs"]["shape"] == [20]
+    assert set(report["keys"]) == {"obs", "action", "state", "reward"}
+
+
+def test_existing_stage_artefacts_need_force(cli, tmp_path: Path, tiny) -> None:
+    data, config = tiny
+    run = tmp_path / "r"
+    assert cli("tokenize", "--data", data, "--run", run, "--config", config).code == 0
+    before = (run / "tokenizer" / "manifest.json").read_text()
+    result = cli("tokenize", "--data", data, "--run", run, "--config", config)
+    _one_line_error(result, 5)
+    assert (run / "tokenizer" / "manifest.json").read_text() == before
+
+
+def test_bad_inputs_to_train_and_eval(cli, tmp_path: Path, tiny) -> None:
+    data, config = tiny
+    run = tmp_path / "r"
+    assert cli("tokenize", "--data", data, "--run", run, "--config", config).code == 0
+    wide = make_store(tmp_path / "wide.zarr", action_dim=3, obs_dim=21)
+    result = cli("train", "--stage", "gpt", "--run", run, "--data", wide)
+    _one_line_error(result, 3)
+    assert "actions have 3 dimensions" in result.stderr
+    assert not (run / "policy").exists()
+    empty_run = tmp_path / "empty"
+    empty_run.mkdir()
+    (empty_run / "config.yaml").write_text(f"data: {data}\n")
+    result = cli("train", "--stage", "gpt", "--run", empty_run)
+    _one_line_error(result, 4)
+    assert "no tokenizer" in result.stderr
+    result = cli("eval", "--policy", "zoo:nonexistent", "--env", "pusht")
+    _one_line_error(result, 2)
+    assert "unknown zoo model 'nonexistent'" in result.stderr
+    result = cli("eval", "--run", run, "--env", "pusht")
+    _one_line_error(result, 4)
+    assert "no trained policy" in result.stderr
+    result = cli("train", "--stage", "gpt", "--run", tmp_path / "missing")
+    _one_line_error(result, 2)
+
+
+def test_corrupt_weights_are_refused_on_the_command_line(cli, tmp_path: Path, tiny) -> None:
+    data, config = tiny
+    run = tmp_path / "r"
+    assert (
+        cli("train", "--stage", "all", "--data", data, "--run", run, "--config", config).code == 0
+    )
+    weights = run / "tokenizer" / "weights.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    result = cli("eval", "--run", run, "--env", "pusht", "--episodes", "1")
+    _one_line_error(result, 4)
+    assert "corrupt or modified" in result.stderr
+    assert not (run / "eval").exists()
+
+
+def test_newest_run_is_used_and_named(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data, config = tiny
+    monkeypatch.chdir(tmp_path)
+    assert (
+        cli("train", "--stage", "all", "--data", data, "--run", "runs/a", "--config", config).code
+        == 0
+    )
+    result = cli("eval", "--env", "pusht", "--episodes", "1", "--json")
+    assert result.code == 0, result.stderr
+    assert "using the newest run: runs/a" in result.stderr
+
+
+def test_zoo_add_list_show_and_load(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vqbet_cli.models.policy as policy_module
+
+    data, config = tiny
+    run = tmp_path / "r"
+    assert (
+        cli("train", "--stage", "all", "--data", data, "--run", run, "--config", config).code == 0
+    )
+    assert cli("eval", "--run", run, "--env", "pusht", "--episodes", "1").code == 0
+    metrics = next((run / "eval").glob("*/metrics.json"))
+    zoo = tmp_path / "zoo"
+    result = cli(
+        "zoo",
+        "add",
+        run,
+        "--name",
+        "tiny",
+        "--out",
+        zoo / "tiny",
+        "--description",
+        "a test model",
+        "--command",
+        "vqbet train ...",
+        "--eval",
+        metrics,
+    )
+    assert result.code == 0, result.stderr
+    assert not (zoo / "tiny" / "policy" / "checkpoints").exists()
+    monkeypatch.setattr(policy_module, "zoo_root", lambda: zoo)
+    listing = json.loads(cli("zoo", "list", "--json").stdout)
+    assert list(listing) == ["tiny"] and listing["tiny"]["env"] == "pusht"
+    card = json.loads(cli("zoo", "show", "tiny", "--json").stdout)
+    assert card["commands"] == ["vqbet train ..."] and card["eval"]["episodes"] == 1
+    import vqbet_cli
+
+    policy = vqbet_cli.load_policy("zoo:tiny")
+    assert policy.act([256.0] * 20).shape == (2,)
+    result = cli("zoo", "show", "huge")
+    _one_line_error(result, 2)

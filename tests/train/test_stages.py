@@ -1,0 +1,147 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tests.train.conftest import make_store
+from vqbet_cli.cli.runopts import build_config
+from vqbet_cli.errors import ArtifactError, DataError
+from vqbet_cli.models.policy import load_policy
+from vqbet_cli.train.runs import save_run_config
+from vqbet_cli.train.stages import train_policy, train_tokenizer
+
+
+def _run(tmp_path: Path, data: Path, config: Path, name: str = "run") -> tuple[Path, object]:
+    run = tmp_path / name
+    cfg = build_config(run, data, config, {})
+    save_run_config(run, cfg)
+    return run, cfg
+
+
+def _train_all(tmp_path: Path, data: Path, config: Path, name: str = "run") -> Path:
+    run, cfg = _run(tmp_path, data, config, name)
+    train_tokenizer(run, cfg)
+    train_policy(run, cfg)
+    return run
+
+
+def _actions(run: Path, seed: int = 0) -> np.ndarray:
+    from vqbet_cli.models.policy import SamplingConfig
+
+    policy = load_policy(run, sampling=SamplingConfig(seed=seed))
+    rng = np.random.default_rng(0)
+    policy.reset(3)
+    return np.stack([policy.act_batch(rng.normal(256, 20, (3, 20))) for _ in range(6)])
+
+
+def test_tokenizer_artefact_has_weights_normaliser_metrics_and_manifest(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    metrics = train_tokenizer(run, cfg)
+    folder = run / "tokenizer"
+    names = {p.name for p in folder.iterdir()}
+    assert {
+        "weights.safetensors",
+        "normalizer.safetensors",
+        "config.yaml",
+        "metrics.json",
+        "manifest.json",
+    } <= names
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["kind"] == "tokenizer" and len(manifest["content_hash"]) == 64
+    assert manifest["data_fingerprint"] and manifest["package_version"]
+    assert set(metrics["holdout"]) >= {"recon_l1", "layers", "distinct_code_combinations"}
+    assert len(metrics["holdout"]["layers"]) == 2
+
+
+def test_save_load_round_trip_gives_identical_actions(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run = _train_all(tmp_path, tiny_data, tiny_config)
+    first, second = _actions(run), _actions(run)
+    np.testing.assert_array_equal(first, second)
+    assert first.shape == (6, 3, 2) and np.isfinite(first).all()
+    assert not np.array_equal(first, _actions(run, seed=1))  # sampling follows its seed
+
+
+def test_resume_gives_the_same_result_as_an_uninterrupted_run(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    whole = _train_all(tmp_path, tiny_data, tiny_config, "whole")
+    run, cfg = _run(tmp_path, tiny_data, tiny_config, "parts")
+    train_tokenizer(run, cfg)
+    # Stop after the checkpoint at step 10, as an interruption would, then resume.
+    import vqbet_cli.train.loop as loop
+
+    real_save = loop.save_checkpoint
+
+    def save_then_stop(folder, step, *args, **kwargs):
+        real_save(folder, step, *args, **kwargs)
+        if step == 10:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(run, cfg)
+    monkeypatch.setattr(loop, "save_checkpoint", real_save)
+    train_policy(run, cfg, resume=True)
+    from vqbet_cli.artifacts import load_tensors
+
+    a = load_tensors(whole / "policy" / "weights.safetensors")
+    b = load_tensors(run / "policy" / "weights.safetensors")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    log = [json.loads(line)["step"] for line in (run / "policy/log.jsonl").read_text().splitlines()]
+    assert log == [5, 10, 15, 20]
+
+
+def test_a_tokenizer_whose_hash_differs_from_the_runs_record_is_refused(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    train_tokenizer(run, cfg)
+    other, other_cfg = _run(tmp_path, tiny_data, tiny_config, "other")
+    other_cfg.tokenizer.seed = 5
+    train_tokenizer(other, other_cfg)
+    import shutil
+
+    shutil.rmtree(run / "tokenizer")
+    shutil.copytree(other / "tokenizer", run / "tokenizer")
+    with pytest.raises(ArtifactError, match="not the one the run recorded"):
+        train_policy(run, cfg)
+
+
+def test_data_with_another_action_dimension_is_refused(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    train_tokenizer(run, cfg)
+    cfg.data = str(make_store(tmp_path / "wide.zarr", action_dim=3, obs_dim=21))
+    with pytest.raises(DataError, match="actions have 3 dimensions.*trained on 2"):
+        train_policy(run, cfg)
+
+
+def test_a_run_without_tokenizer_is_refused(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    with pytest.raises(ArtifactError, match="has no tokenizer"):
+        train_policy(run, cfg)
+
+
+def test_a_corrupt_weights_file_is_refused(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run = _train_all(tmp_path, tiny_data, tiny_config)
+    weights = run / "policy" / "weights.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    weights.write_bytes(bytes(data))
+    with pytest.raises(ArtifactError, match="corrupt or modified"):
+        load_policy(run)

@@ -1,0 +1,41 @@
+data: runs/data/pusht.zarr
+tokenizer:
+  chunk: 5
+  layers: 2
+  codebook_size: 16
+  latent_dim: 512
+  hidden_dim: 256
+  ema_decay: 0.8
+  commitment_weight: 1.0
+  kmeans_init: true
+  dead_code_threshold: 0.001
+  steps: 6000
+  batch_size: 1024
+  lr: 0.003
+  weight_decay: 0.0001
+  holdout_fraction: 0.1
+  seed: 0
+policy:
+  obs_window: 5
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  dropout: 0.1
+  beta: 0.1
+  primary_weight: 1.0
+  offset_weight: 10.0
+  focal_gamma: 2.0
+  autoregressive: false
+  offset: true
+  head_hidden: 256
+train:
+  steps: 20000
+  batch_size: 256
+  lr: 0.0003
+  weight_decay: 0.0002
+  warmup_steps: 500
+  grad_clip: 1.0
+  checkpoint_every: 2000
+  log_every: 50
+  holdout_fraction: 0.0
+  seed: 0
