@@ -40,10 +40,12 @@ def sampling_options(
 
 
 def open_policy(
-    run: Path | None, policy: str | None, device: str, sampling: dict[str, Any]
-) -> tuple[Any, Path]:
-    """The policy to evaluate and where its evaluations go."""
+    run: Path | None, policy: str | None, device: str, sampling: dict[str, Any], env: str | None
+) -> tuple[Any, str, Path]:
+    """The policy to run, its environment (the one named, else the policy's own) and where
+    its evaluations go."""
     from vqbet_cli.cli.runopts import resolve_run
+    from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.policy import default_sampling, load_policy, resolve_policy_path
 
@@ -52,9 +54,13 @@ def open_policy(
     source: str | Path = policy if policy is not None else resolve_run(run)
     chosen = default_sampling(resolve_policy_path(source), **sampling)
     loaded = load_policy(source, device=device, sampling=chosen)
+    env = env or loaded.env
+    if env is None:
+        raise UsageError("the policy does not name its environment; pass --env")
+    get_spec(env)
     if str(source).startswith("zoo:"):
-        return loaded, Path("eval") / f"zoo-{str(source)[4:]}"
-    return loaded, Path(source) / "eval"
+        return loaded, env, Path("eval") / f"zoo-{str(source)[4:]}"
+    return loaded, env, Path(source) / "eval"
 
 
 def evaluate(
@@ -81,7 +87,6 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     from vqbet_cli.artifacts import atomic_write_text
-    from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import UsageError
     from vqbet_cli.evaluate.rollouts import measure_latency, run_episodes, summarise
 
@@ -91,13 +96,8 @@ def evaluate(
         import torch
 
         torch.set_num_threads(threads)
-    loaded, eval_root = open_policy(
-        run, policy, device, sampling_options(temperature, chunk_mode, action_horizon, sample_seed)
-    )
-    env = env or loaded.env
-    if env is None:
-        raise UsageError("the policy does not name its environment; pass --env")
-    get_spec(env)
+    sampling = sampling_options(temperature, chunk_mode, action_horizon, sample_seed)
+    loaded, env, eval_root = open_policy(run, policy, device, sampling, env)
     seeds = list(range(seed, seed + episodes))
     start = time.perf_counter()
     with progress_bar("evaluating", total=episodes) as bar:

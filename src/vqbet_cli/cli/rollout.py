@@ -39,20 +39,14 @@ def rollout(
     from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
     from vqbet_cli.cli.evaluate import open_policy, sampling_options
     from vqbet_cli.data.store import EpisodeStore
-    from vqbet_cli.envs.registry import get_spec
-    from vqbet_cli.errors import NotAvailableError, UsageError
+    from vqbet_cli.errors import NotAvailableError
     from vqbet_cli.evaluate.rollouts import run_episodes
 
     if video is not None:
         raise NotAvailableError("--video is not available in this version yet")
     ensure_writable_target(dest, force)
-    loaded, _ = open_policy(
-        run, policy, device, sampling_options(temperature, chunk_mode, None, sample_seed)
-    )
-    env = env or loaded.env
-    if env is None:
-        raise UsageError("the policy does not name its environment; pass --env")
-    get_spec(env)
+    sampling = sampling_options(temperature, chunk_mode, None, sample_seed)
+    loaded, env, _ = open_policy(run, policy, device, sampling, env)
     seeds = list(range(seed, seed + episodes))
     with progress_bar("rolling out", total=episodes) as bar:
         results = run_episodes(
