@@ -145,3 +145,18 @@ def test_a_corrupt_weights_file_is_refused(
     weights.write_bytes(bytes(data))
     with pytest.raises(ArtifactError, match="corrupt or modified"):
         load_policy(run)
+
+
+def test_run_manifest_is_named_after_its_folder_even_when_copied(tmp_path: Path) -> None:
+    import shutil
+
+    from vqbet_cli.artifacts import read_manifest
+    from vqbet_cli.train.runs import update_run_manifest
+
+    first = tmp_path / "first"
+    first.mkdir()
+    update_run_manifest(first, tokenizer_hash="abc")
+    shutil.copytree(first, tmp_path / "copy")
+    manifest = update_run_manifest(tmp_path / "copy", policy_hash="def")
+    assert manifest["name"] == "copy" and manifest["tokenizer_hash"] == "abc"
+    assert read_manifest(tmp_path / "copy", "run")["policy_hash"] == "def"

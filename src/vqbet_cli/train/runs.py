@@ -51,4 +51,4 @@ def update_run_manifest(run: Path, **fields: object) -> dict:
         if k
         not in ("schema_version", "kind", "package_version", "created", "files", "content_hash")
     }
-    return write_manifest(run, "run", {"name": Path(run).name, **keep, **fields})
+    return write_manifest(run, "run", {**keep, **fields, "name": Path(run).name})
