@@ -8,7 +8,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -19,11 +18,10 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from vqbet_cli.errors import NotAvailableError
+from vqbet_cli.console import err, out
 
-# Results go to stdout; progress and errors to stderr.
-out = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
-err = Console(stderr=True)
+__all__ = ["NOT_YET", "err", "not_available", "out", "print_json", "progress_bar"]
+from vqbet_cli.errors import NotAvailableError
 
 
 def print_json(payload: Any) -> None:

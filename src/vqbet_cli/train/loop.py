@@ -72,7 +72,7 @@ def train_loop(
         TimeRemainingColumn,
     )
 
-    from vqbet_cli.cli.common import err
+    from vqbet_cli.console import err
 
     start_step, elapsed = 0, 0.0
     if resume and (ckpt := latest_checkpoint(checkpoint_dir)) is not None:

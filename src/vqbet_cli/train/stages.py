@@ -105,13 +105,7 @@ def train_tokenizer(
     torch.manual_seed(tcfg.seed)
     dev = resolve_device(device)
     tok = ActionTokenizer(tcfg, demos.action_dim)
-    tok.normalizer.load_state_dict(
-        _fit_normalizer(
-            demos.actions[
-                np.concatenate([np.arange(s, e) for s, e in _episode_bounds(demos, train_eps)])
-            ]
-        )
-    )
+    tok.normalizer.load_state_dict(_fit_normalizer(demos.actions[_episode_rows(demos, train_eps)]))
     tok.to(dev)
     data = torch.from_numpy(chunks).to(dev)
     sampler = BatchSampler(len(chunks), min(tcfg.batch_size, len(chunks)), tcfg.seed)
@@ -164,9 +158,11 @@ def train_tokenizer(
     return metrics
 
 
-def _episode_bounds(demos: Demonstrations, episodes: np.ndarray) -> list[tuple[int, int]]:
+def _episode_rows(demos: Demonstrations, episodes: np.ndarray) -> np.ndarray:
+    """Global step indices of the chosen episodes (the normalisers see training data only)."""
+    windows = step_windows(demos.episode_ends, episodes)
     starts = np.concatenate([[0], demos.episode_ends[:-1]])
-    return [(int(starts[e]), int(demos.episode_ends[e])) for e in episodes]
+    return starts[windows[:, 0]] + windows[:, 1]
 
 
 def _fit_normalizer(values: np.ndarray) -> dict[str, torch.Tensor]:
@@ -261,10 +257,9 @@ def train_policy(
     dev = resolve_device(device)
     torch.manual_seed(tcfg.seed)
     model = VQBeT(pcfg, demos.obs_dim, tok)
-    train_obs = demos.obs[
-        np.concatenate([np.arange(s, e) for s, e in _episode_bounds(demos, train_eps)])
-    ]
-    model.obs_normalizer.load_state_dict(_fit_normalizer(train_obs))
+    model.obs_normalizer.load_state_dict(
+        _fit_normalizer(demos.obs[_episode_rows(demos, train_eps)])
+    )
     model.to(dev)
     tok.to(dev)
     obs_t = torch.from_numpy(demos.obs).to(dev)
