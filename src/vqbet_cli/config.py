@@ -17,6 +17,8 @@ from vqbet_cli.errors import UsageError
 
 T = TypeVar("T")
 
+OFFSET_CODES = ("sampled", "true")
+
 
 @dataclass
 class TokenizerConfig:
@@ -71,6 +73,10 @@ class PolicyConfig:
     # Offsets are learnt in normalised action units (std 1, ~100 px on PushT), where an L1 of
     # 0.01 is a pixel; 10 brings them to the scale of the code losses.
     offset_weight: float = 10.0
+    # Which codes the offset is learnt for: "sampled" from the predicted code distributions (the
+    # paper's L_offset, so the offset learns to repair the codes the policy will pick), or the
+    # "true" codes of the target chunk.
+    offset_codes: str = "sampled"
     focal_gamma: float = 2.0
     autoregressive: bool = False  # secondary codes conditioned on the primary
     offset: bool = True
@@ -80,6 +86,8 @@ class PolicyConfig:
         _positive(self, "obs_window", "n_layer", "n_head", "n_embd", "head_hidden")
         if self.n_embd % self.n_head:
             raise UsageError("n_embd must be a multiple of n_head")
+        if self.offset_codes not in OFFSET_CODES:
+            raise UsageError(f"offset_codes must be one of {', '.join(OFFSET_CODES)}")
 
 
 @dataclass
@@ -94,12 +102,13 @@ class TrainConfig:
     warmup_steps: int = 500
     grad_clip: float = 1.0
     checkpoint_every: int = 2000
+    keep_checkpoints: int = 2  # the newest ones stay on disk; more allow choosing one later
     log_every: int = 50
     holdout_fraction: float = 0.0
     seed: int = 0
 
     def validate(self) -> None:
-        _positive(self, "steps", "batch_size", "checkpoint_every", "log_every")
+        _positive(self, "steps", "batch_size", "checkpoint_every", "keep_checkpoints", "log_every")
 
 
 @dataclass

@@ -41,6 +41,15 @@ def test_tokenize_train_eval_rollout_end_to_end(cli, tmp_path: Path, tiny) -> No
     written = list((run / "eval").glob("*/metrics.json"))
     assert len(written) == 1
     assert json.loads(written[0].read_text())["final_coverage"] == metrics["final_coverage"]
+    # The last checkpoint is the final policy; an earlier one is a different policy.
+    last = cli(
+        "eval", "--run", run, "--env", "pusht", "--checkpoint", "20", "--episodes", "2", "--json"
+    )
+    assert last.code == 0, last.stderr
+    assert json.loads(last.stdout)["final_coverage"] == metrics["final_coverage"]
+    missing = cli("eval", "--run", run, "--env", "pusht", "--checkpoint", "7", "--episodes", "1")
+    _one_line_error(missing, 4)
+    assert "no policy checkpoint at step 7" in missing.stderr
     result = cli(
         "rollout",
         "--run",

@@ -18,4 +18,5 @@ train:
   batch_size: 256
   lr: 0.0003
   checkpoint_every: 2000
+  keep_checkpoints: 10
   seed: 0

@@ -86,8 +86,8 @@ def run(argv: list[str] | None = None) -> int:
     except typer.TyperException as exc:  # option parsing: typer's own (vendored click) errors
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         return _fail(message, int(getattr(exc, "exit_code", 2)))
-    except KeyboardInterrupt:
-        return _fail("interrupted", INTERRUPTED)
+    except KeyboardInterrupt as exc:
+        return _fail(str(exc) or "interrupted", INTERRUPTED)
     except Exception as exc:  # a bug: still one line, with a way to get the details
         if os.environ.get("VQBET_DEBUG"):
             traceback.print_exc()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available, out, print_json, progress_bar
+from vqbet_cli.cli.common import out, print_json, progress_bar
 
 app = typer.Typer(
     help="Datasets: inspect, validate, import, download, replay and collect episode stores.",
@@ -251,9 +251,11 @@ def replay(
 
 @app.command(
     "collect",
-    help=f"""Run an environment's scripted expert and record its episodes.
+    help="""Run an environment's scripted expert and record its episodes.
 
-{NOT_YET}
+Episode i starts from seed S+i; the expert's choice of behaviour (BlockPush: which block to
+which target first) is stored per episode as meta/mode, with meta/success and meta/seed.
+Ctrl-C keeps a valid store with the episodes finished so far.
 
 Example: vqbet data collect --env blockpush --episodes 1000 --out blockpush.zarr""",
 )
@@ -262,8 +264,32 @@ def collect(
     episodes: int = typer.Option(100, "--episodes", help="Number of episodes."),
     dest: Path = typer.Option(..., "--out", help="The episode store to write."),
     seed: int = typer.Option(0, "--seed", help="First seed."),
-    noise: float = typer.Option(0.0, "--noise", help="Action noise (std)."),
+    noise: float = typer.Option(0.0, "--noise", help="Action noise (std, action units)."),
     workers: int = typer.Option(1, "--workers", help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    raise not_available("data collect", "no environment ships a scripted expert yet")
+    import dataclasses
+
+    from vqbet_cli.data.collect import collect_episodes
+
+    with progress_bar("collecting", total=episodes) as bar:
+        summary = collect_episodes(
+            env,
+            dest,
+            episodes,
+            seed=seed,
+            noise=noise,
+            workers=workers,
+            force=force,
+            progress=lambda done, total: bar.update(done, total),
+        )
+    if as_json:
+        print_json(dataclasses.asdict(summary))
+        return
+    modes = ", ".join(f"{m}: {c}" for m, c in summary.mode_counts.items())
+    out.print(
+        f"wrote {summary.path}: {summary.episodes} episodes, {summary.steps} steps, "
+        f"expert success {summary.success_rate:.3f}; episodes per mode {modes}",
+        highlight=False,
+    )

@@ -13,9 +13,10 @@ from vqbet_cli.cli.common import err, out, print_json, progress_bar
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
-For PushT: final coverage, max coverage and success rate (mean and 95% interval) and the
-policy's per-step latency. Results are printed and written to the run's eval/ folder (for
-a zoo model, to ./eval/zoo-NAME/).
+For PushT: final coverage, max coverage and success rate; for BlockPush: p1 (a block in a
+target), p2 (both) and the distribution of the 4 orders with its entropy. Means come with
+95% intervals, and the policy's per-step latency is measured. Results are printed and
+written to the run's eval/ folder (for a zoo model, to ./eval/zoo-NAME/).
 
 Example: vqbet eval --policy zoo:pusht --env pusht --episodes 50 --seed 100000 --json"""
 
@@ -40,7 +41,12 @@ def sampling_options(
 
 
 def open_policy(
-    run: Path | None, policy: str | None, device: str, sampling: dict[str, Any], env: str | None
+    run: Path | None,
+    policy: str | None,
+    device: str,
+    sampling: dict[str, Any],
+    env: str | None,
+    checkpoint: int | None = None,
 ) -> tuple[Any, str, Path]:
     """The policy to run, its environment (the one named, else the policy's own) and where
     its evaluations go."""
@@ -51,9 +57,11 @@ def open_policy(
 
     if run is not None and policy is not None:
         raise UsageError("pass --run or --policy, not both")
+    if checkpoint is not None and run is None:
+        raise UsageError("--checkpoint takes a training step of a --run")
     source: str | Path = policy if policy is not None else resolve_run(run)
     chosen = default_sampling(resolve_policy_path(source), **sampling)
-    loaded = load_policy(source, device=device, sampling=chosen)
+    loaded = load_policy(source, device=device, sampling=chosen, checkpoint=checkpoint)
     env = env or loaded.env
     if env is None:
         raise UsageError("the policy does not name its environment; pass --env")
@@ -84,6 +92,9 @@ def evaluate(
     sample_seed: int = typer.Option(None, "--sample-seed", help="Seed of the policy's sampling."),
     batch: int = typer.Option(50, "--batch", help="Environments stepped side by side."),
     threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    checkpoint: int = typer.Option(
+        None, "--checkpoint", help="Evaluate the run's policy checkpoint of this training step."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     from vqbet_cli.artifacts import atomic_write_text
@@ -97,7 +108,7 @@ def evaluate(
 
         torch.set_num_threads(threads)
     sampling = sampling_options(temperature, chunk_mode, action_horizon, sample_seed)
-    loaded, env, eval_root = open_policy(run, policy, device, sampling, env)
+    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, checkpoint)
     seeds = list(range(seed, seed + episodes))
     start = time.perf_counter()
     with progress_bar("evaluating", total=episodes) as bar:
@@ -114,17 +125,9 @@ def evaluate(
     metrics["policy"] = loaded.info.get("path")
     metrics["policy_hash"] = loaded.info.get("content_hash")
     metrics["sampling"] = vars(loaded.sampling)
-    metrics["per_episode"] = [
-        {
-            "seed": e.seed,
-            "final_coverage": e.final_coverage,
-            "max_coverage": e.max_coverage,
-            "success": e.success,
-            "steps": e.steps,
-        }
-        for e in results
-    ]
-    eval_id = f"{env}-seed{seed}-n{episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
+    metrics["per_episode"] = [e.summary() for e in results]
+    step = f"-step{checkpoint}" if checkpoint is not None else ""
+    eval_id = f"{env}{step}-seed{seed}-n{episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
     folder = eval_root / eval_id
     atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if as_json:
@@ -143,10 +146,16 @@ def _print_table(m: dict[str, Any]) -> None:
         "95% interval",
         title=f"{m['env']}: {m['episodes']} episodes from seed {m['seed0']}",
     )
-    for key in ("final_coverage", "max_coverage", "success_rate"):
-        v = m[key]
-        table.add_row(key, f"{v['mean']:.3f}", f"{v['ci95_low']:.3f} .. {v['ci95_high']:.3f}")
+    for key, v in m.items():
+        if isinstance(v, dict) and "ci95_low" in v:
+            table.add_row(key, f"{v['mean']:.3f}", f"{v['ci95_low']:.3f} .. {v['ci95_high']:.3f}")
     out.print(table)
+    if "mode_counts" in m:
+        out.print(
+            f"modes of completed rollouts: {m['mode_counts']}, "
+            f"entropy {m['mode_entropy_bits']:.2f} bits",
+            highlight=False,
+        )
     out.print(
         f"latency per step: p50 {m['latency_ms_p50']:.2f} ms, p99 {m['latency_ms_p99']:.2f} ms; "
         f"wall {m['wall_s']:.1f} s",

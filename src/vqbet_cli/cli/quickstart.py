@@ -2,17 +2,28 @@
 
 from __future__ import annotations
 
+import json
+import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+from vqbet_cli.cli.common import err, out, progress_bar
 
-HELP = f"""Collect demos, tokenize, train and evaluate on the embedded default task.
+HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, evaluate.
 
-{NOT_YET} Until then the README's first command replays the PushT demos.
+BlockPush has 4 ways to succeed (which block to which target first) and the oracle picks
+one at random in every demo. The closing table shows how often the demos and the trained
+policy took each one, and the policy's p1 (a block in a target) and p2 (both). The defaults
+finish in minutes on a laptop CPU; --full trains the paper-sized run (much longer).
 
 Example: vqbet quickstart --out quickstart/"""
+
+# (demos collected, training recipe, evaluation episodes) for the quick and the full run.
+QUICK = {"episodes": 500, "recipe": "blockpush_quick", "eval_episodes": 50}
+FULL = {"episodes": 1000, "recipe": "blockpush", "eval_episodes": 100}
+EVAL_SEED = 100000
 
 
 def register(app: typer.Typer) -> None:
@@ -20,7 +31,109 @@ def register(app: typer.Typer) -> None:
 
 
 def quickstart(
-    out: Path = typer.Option(Path("quickstart"), "--out", help="Folder for every artefact."),
-    full: bool = typer.Option(False, "--full", help="The paper-sized run instead."),
+    dest: Path = typer.Option(Path("quickstart"), "--out", help="Folder for every artefact."),
+    full: bool = typer.Option(False, "--full", help="The paper-sized run instead (slow)."),
+    workers: int = typer.Option(2, "--workers", help="Processes collecting demos."),
+    device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
+    force: bool = typer.Option(False, "--force", help="Replace an earlier quickstart in --out."),
 ) -> None:
-    raise not_available("quickstart", "the embedded default task is planned for a later release")
+    from vqbet_cli.artifacts import atomic_write_text, ensure_writable_target
+    from vqbet_cli.cli.train import run_stages
+    from vqbet_cli.data.collect import collect_episodes
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.blockpush import N_MODES, mode_name
+    from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+    from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.recipes import recipe_path
+
+    plan = FULL if full else QUICK
+    data, run = dest / "blockpush.zarr", dest / "run"
+    for path in (data, run):
+        ensure_writable_target(path, force)
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    err.print(f"1/4 collecting {plan['episodes']} oracle demos into {data}", highlight=False)
+    with progress_bar("collecting", total=plan["episodes"]) as bar:
+        collected = collect_episodes(
+            "blockpush",
+            data,
+            plan["episodes"],
+            workers=workers,
+            force=force,
+            progress=lambda done, total: bar.update(done, total),
+        )
+    timings["collect_s"] = time.perf_counter() - start
+
+    err.print(f"2/4 and 3/4: tokenizer and policy in {run}", highlight=False)
+    if force and run.exists():
+        import shutil
+
+        shutil.rmtree(run)
+    run_stages(
+        "all",
+        run=run,
+        data=data,
+        config=recipe_path(plan["recipe"]),
+        device=device,
+        resume=False,
+        force=force,
+    )
+    timings["train_s"] = time.perf_counter() - start - timings["collect_s"]
+
+    err.print(f"4/4 evaluating on {plan['eval_episodes']} new seeds", highlight=False)
+    policy = load_policy(run, device=device)
+    seeds = list(range(EVAL_SEED, EVAL_SEED + plan["eval_episodes"]))
+    with progress_bar("evaluating", total=len(seeds)) as bar:
+        episodes = run_episodes(
+            policy, "blockpush", seeds, progress=lambda done, total: bar.update(done, total)
+        )
+    metrics = summarise("blockpush", seeds, episodes)
+    metrics["per_episode"] = [e.summary() for e in episodes]
+    eval_dir = run / "eval" / f"blockpush-seed{EVAL_SEED}-n{len(seeds)}"
+    atomic_write_text(eval_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    timings["eval_s"] = time.perf_counter() - start - timings["collect_s"] - timings["train_s"]
+    timings["total_s"] = time.perf_counter() - start
+
+    store = EpisodeStore.open(data)
+    demo_modes = [0] * N_MODES
+    for mode, ok in zip(store.meta("mode"), store.meta("success"), strict=True):
+        if ok and 0 <= mode < N_MODES:
+            demo_modes[int(mode)] += 1
+    summary: dict[str, Any] = {
+        "data": str(data),
+        "run": str(run),
+        "eval": str(eval_dir / "metrics.json"),
+        "demos": {"episodes": collected.episodes, "success_rate": collected.success_rate},
+        "demo_mode_counts": demo_modes,
+        "policy_mode_counts": metrics["mode_counts"],
+        "mode_entropy_bits": metrics["mode_entropy_bits"],
+        "p1": metrics["p1"],
+        "p2": metrics["p2"],
+        "timings_s": {k: round(v, 1) for k, v in timings.items()},
+    }
+    atomic_write_text(dest / "summary.json", json.dumps(summary, indent=2) + "\n")
+    _print_summary(summary, [mode_name(m) for m in range(N_MODES)])
+
+
+def _print_summary(s: dict[str, Any], names: list[str]) -> None:
+    from rich.table import Table
+
+    demo_total = max(1, sum(s["demo_mode_counts"]))
+    policy_total = max(1, sum(s["policy_mode_counts"]))
+    table = Table("mode", "demos", "policy", title="BlockPush: which block went where first")
+    for name, d, p in zip(names, s["demo_mode_counts"], s["policy_mode_counts"], strict=True):
+        table.add_row(name, f"{d} ({d / demo_total:.0%})", f"{p} ({p / policy_total:.0%})")
+    out.print(table)
+    p1, p2 = s["p1"], s["p2"]
+    out.print(
+        f"policy: p1 {p1['mean']:.2f} ({p1['ci95_low']:.2f} .. {p1['ci95_high']:.2f}), "
+        f"p2 {p2['mean']:.2f} ({p2['ci95_low']:.2f} .. {p2['ci95_high']:.2f}), "
+        f"mode entropy {s['mode_entropy_bits']:.2f} bits of 2; "
+        f"{s['timings_s']['total_s']:.0f} s in all",
+        highlight=False,
+    )
+    out.print(
+        f"demos {s['data']}\nrun (tokenizer/, policy/) {s['run']}\nevaluation {s['eval']}",
+        highlight=False,
+    )

@@ -16,6 +16,10 @@ reward of every step, with the seed of each episode as metadata.
 Example: vqbet rollout --policy zoo:pusht --env pusht --episodes 1 --out rollouts.zarr"""
 
 
+# The per-episode results printed after a rollout, where the environment reports them.
+SHOWN_INFO = ("coverage", "n_placed", "mode")
+
+
 def register(app: typer.Typer) -> None:
     app.command("rollout", help=HELP)(rollout)
 
@@ -39,6 +43,7 @@ def rollout(
     from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
     from vqbet_cli.cli.evaluate import open_policy, sampling_options
     from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import NotAvailableError
     from vqbet_cli.evaluate.rollouts import run_episodes
 
@@ -57,7 +62,7 @@ def rollout(
         EpisodeStore.create(
             tmp,
             env=env,
-            fps=10,
+            fps=getattr(get_spec(env).load(), "metadata", {}).get("render_fps"),
             obs_keys=["obs"],
             action_keys=["action"],
             attrs={"source": {"format": "rollout", "policy": loaded.info.get("path")}},
@@ -71,14 +76,14 @@ def rollout(
             }
             if episode.states:
                 data["state"] = np.stack(episode.states).astype(np.float32)
-            store.append_episode(
-                data,
-                meta={"seed": np.int64(episode.seed), "success": np.bool_(episode.success)},
-            )
+            meta = {"seed": np.int64(episode.seed), "success": np.bool_(episode.success)}
+            if "mode" in episode.final_info:
+                meta["mode"] = np.int64(episode.final_info["mode"])
+            store.append_episode(data, meta=meta)
     for episode in results:
-        out.print(
-            f"seed {episode.seed}: {episode.steps} steps, final coverage "
-            f"{episode.final_coverage:.3f}, max {episode.max_coverage:.3f}",
-            highlight=False,
+        shown = {k: v for k, v in episode.summary().items() if k in SHOWN_INFO}
+        details = ", ".join(
+            f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()
         )
+        out.print(f"seed {episode.seed}: {episode.steps} steps, {details}", highlight=False)
     out.print(f"wrote {dest}", highlight=False)

@@ -30,6 +30,7 @@ from vqbet_cli.envs.pusht_geometry import (
     rotation,
     t_parts_world,
 )
+from vqbet_cli.envs.reset_options import start_state
 
 SIM_HZ = 100
 CONTROL_HZ = 10
@@ -192,12 +193,8 @@ class PushTEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        options = options or {}
-        if "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
-            if state.shape != (5,) or not np.all(np.isfinite(state)):
-                raise ValueError("options['state'] must be 5 finite numbers")
-        else:
+        state = start_state(options, 5)
+        if state is None:
             start_seed = seed if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
             state = legacy_seed_state(start_seed)
         self.sim = PushTSim()

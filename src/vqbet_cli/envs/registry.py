@@ -18,6 +18,10 @@ class EnvSpec:
     description: str
     # "module:function" replaying a recorded store in this env, or None.
     replay: str | None = None
+    # "module:function" making the scripted expert, `make_expert(env, rng, noise)`, or None.
+    expert: str | None = None
+    # "module:function" turning finished evaluation episodes into the env's own metrics.
+    metrics: str | None = None
 
     def load(self) -> Callable[..., Any]:
         return resolve_target(self.entry_point)
@@ -34,6 +38,17 @@ ENVS: dict[str, EnvSpec] = {
                 "Push a T block onto a goal pose (Diffusion Policy's PushT; 20-d keypoints)"
             ),
             replay="vqbet_cli.envs.replay:replay_pusht",
+            metrics="vqbet_cli.evaluate.metrics:pusht_metrics",
+        ),
+        EnvSpec(
+            name="blockpush",
+            entry_point="vqbet_cli.envs.blockpush:BlockPushEnv",
+            gym_id="vqbet/BlockPush-v0",
+            description=(
+                "Push two blocks into two targets, in any of 4 orders (IBC's multimodal BlockPush)"
+            ),
+            expert="vqbet_cli.envs.blockpush_oracle:make_expert",
+            metrics="vqbet_cli.evaluate.metrics:blockpush_metrics",
         ),
     )
 }

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.envs.registry import make_env
-from vqbet_cli.evaluate.stats import latency_summary, mean_interval, proportion_interval
+from vqbet_cli.evaluate.stats import latency_summary, proportion_interval
 from vqbet_cli.models.policy import Policy
 
 Progress = Callable[[int, int], None]
@@ -25,12 +25,41 @@ class Episode:
     seed: int
     steps: int = 0
     success: bool = False
-    final_coverage: float = 0.0
-    max_coverage: float = 0.0
+    final_info: dict[str, Any] = field(default_factory=dict)  # the last step's scalar info
+    peak: dict[str, float] = field(default_factory=dict)  # running max of numeric info
     obs: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
+
+    def record_info(self, info: dict[str, Any]) -> None:
+        self.final_info = _scalars(info)
+        for key, value in self.final_info.items():
+            if isinstance(value, float):
+                self.peak[key] = max(self.peak.get(key, value), value)
+        self.success = self.success or bool(info.get("is_success", False))
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready: seed, steps, success and the final scalar info."""
+        return {"seed": self.seed, "steps": self.steps, "success": self.success, **self.final_info}
+
+
+def _scalars(info: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-able part of an info dict: numbers, booleans and lists of ints."""
+    kept: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, (bool, np.bool_)):
+            kept[key] = bool(value)
+        elif isinstance(value, (int, np.integer)):
+            kept[key] = int(value)
+        elif isinstance(value, (float, np.floating)):
+            kept[key] = float(value)
+        elif isinstance(value, (list, tuple)) and all(
+            isinstance(v, (list, tuple)) and all(isinstance(x, (int, np.integer)) for x in v)
+            for v in value
+        ):
+            kept[key] = [[int(x) for x in v] for v in value]
+    return kept
 
 
 def run_episodes(
@@ -69,10 +98,7 @@ def _run_batch(policy: Policy, env_name: str, seeds: list[int], record: bool) ->
             obs[i], reward, terminated, truncated, info = env.step(actions[i])
             episode.steps += 1
             episode.rewards.append(float(reward))
-            cov = float(info.get("coverage", reward))
-            episode.final_coverage = cov
-            episode.max_coverage = max(episode.max_coverage, cov)
-            episode.success = episode.success or bool(info.get("is_success", False))
+            episode.record_info(info)
             if terminated or truncated:
                 active[i] = False
     return episodes
@@ -100,13 +126,17 @@ def measure_latency(
 
 
 def summarise(env_name: str, seeds: list[int], episodes: list[Episode]) -> dict[str, Any]:
-    """The evaluation's metrics, JSON-ready."""
-    return {
+    """The evaluation's metrics, JSON-ready: the common ones, then the environment's own."""
+    from vqbet_cli.envs.registry import get_spec, resolve_target
+
+    metrics: dict[str, Any] = {
         "env": env_name,
         "episodes": len(episodes),
         "seed0": seeds[0] if seeds else None,
-        "final_coverage": mean_interval(np.array([e.final_coverage for e in episodes])),
-        "max_coverage": mean_interval(np.array([e.max_coverage for e in episodes])),
         "success_rate": proportion_interval(sum(e.success for e in episodes), len(episodes)),
         "mean_steps": float(np.mean([e.steps for e in episodes])) if episodes else 0.0,
     }
+    spec = get_spec(env_name)
+    if spec.metrics is not None:
+        metrics.update(resolve_target(spec.metrics)(episodes))
+    return metrics

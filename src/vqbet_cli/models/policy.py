@@ -178,17 +178,24 @@ def default_sampling(root: Path, **overrides: Any) -> SamplingConfig:
 
 
 def load_policy(
-    path_or_zoo_name: str | Path, device: str = "cpu", sampling: SamplingConfig | None = None
+    path_or_zoo_name: str | Path,
+    device: str = "cpu",
+    sampling: SamplingConfig | None = None,
+    checkpoint: int | None = None,
 ) -> Policy:
     """Load a trained policy (and its tokenizer), checking every file against its manifest.
 
     Without `sampling`: the folder's recommended sampling (sampling.yaml), else the defaults.
+    `checkpoint`: the policy as saved at that training step of a run directory instead.
     """
     from vqbet_cli.train.runs import POLICY, TOKENIZER
-    from vqbet_cli.train.stages import load_policy_model, load_tokenizer
+    from vqbet_cli.train.stages import load_checkpoint_model, load_policy_model, load_tokenizer
 
     root = resolve_policy_path(path_or_zoo_name)
     sampling = sampling or default_sampling(root)
+    if checkpoint is not None:
+        model, info = load_checkpoint_model(root, checkpoint)
+        return Policy(model, {**info, "path": f"{root}@step{checkpoint}"}, sampling, device)
     if not (root / POLICY / "manifest.json").exists():
         raise ArtifactError(f"{root}: has no trained policy (no {POLICY}/manifest.json)")
     if not (root / TOKENIZER / "manifest.json").exists():

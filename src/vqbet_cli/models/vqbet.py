@@ -68,13 +68,25 @@ class VQBeT(nn.Module):
             decoded = tok.decode(codes)  # normalised flat chunks from the true codes
         target = tok.normalizer(target_chunks).flatten(1)
         if self.offset_head is not None:
-            offset = self.offset_head(feats, codes)
-            offset_loss = F.l1_loss(decoded + offset, target)
+            offset_codes = codes if self.cfg.offset_codes == "true" else self._sample(feats, logits)
+            with torch.no_grad():
+                base = decoded if offset_codes is codes else tok.decode(offset_codes)
+            offset = self.offset_head(feats, offset_codes)
+            offset_loss = F.l1_loss(base + offset, target)
             loss = loss + self.cfg.offset_weight * offset_loss
             metrics["offset_l1"] = float(offset_loss.detach())
         metrics["vq_l1"] = float(F.l1_loss(decoded, target))
         metrics["loss"] = float(loss.detach())
         return loss, metrics
+
+    @torch.no_grad()
+    def _sample(self, feats: torch.Tensor, logits: list[torch.Tensor]) -> torch.Tensor:
+        """Codes drawn at temperature 1 as at inference, from the global torch generator (its
+        state is checkpointed, so resumed training draws the same codes)."""
+        if self.cfg.autoregressive:
+            return self.code_heads.sample(feats, 1.0, None)
+        probs = [F.softmax(lg, dim=-1) for lg in logits]
+        return torch.stack([torch.multinomial(p, 1).squeeze(1) for p in probs], dim=1)
 
     @torch.no_grad()
     def predict(

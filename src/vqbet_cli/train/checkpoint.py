@@ -51,8 +51,9 @@ def save_checkpoint(
     optimizer: torch.optim.Optimizer,
     sampler_state: dict[str, torch.Tensor],
     extra: dict[str, Any] | None = None,
+    keep: int = KEEP,
 ) -> Path:
-    """Write `folder/step_XXXXXXX/` atomically and keep only the newest checkpoints."""
+    """Write `folder/step_XXXXXXX/` atomically and keep only the `keep` newest checkpoints."""
     target = Path(folder) / f"step_{step:07d}"
     optim_tensors, optim_meta = _flatten_optimizer(optimizer.state_dict())
     with atomic_directory(target, force=True) as tmp:
@@ -68,7 +69,7 @@ def save_checkpoint(
         (tmp / "state.json").write_text(
             json.dumps({"step": step, "optimizer": optim_meta, **(extra or {})}, indent=1)
         )
-    for old in sorted(Path(folder).glob("step_*"))[:-KEEP]:
+    for old in sorted(Path(folder).glob("step_*"))[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return target
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from vqbet_cli.artifacts import atomic_write_text
-from vqbet_cli.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from vqbet_cli.train.checkpoint import KEEP, latest_checkpoint, load_checkpoint, save_checkpoint
 from vqbet_cli.train.data import BatchSampler
 
 StepFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, float]]]
@@ -62,6 +62,7 @@ def train_loop(
     log_every: int,
     resume: bool,
     description: str,
+    keep_checkpoints: int = KEEP,
 ) -> LoopResult:
     """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates."""
     from rich.progress import (
@@ -104,6 +105,7 @@ def train_loop(
             optimizer,
             sampler.state(),
             {"elapsed_s": elapsed + time.perf_counter() - session_start},
+            keep=keep_checkpoints,
         )
 
     model.train()

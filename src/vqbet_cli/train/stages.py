@@ -284,6 +284,7 @@ def train_policy(
         grad_clip=tcfg.grad_clip,
         checkpoint_dir=out / "checkpoints",
         checkpoint_every=tcfg.checkpoint_every,
+        keep_checkpoints=tcfg.keep_checkpoints,
         log_path=out / "log.jsonl",
         log_every=tcfg.log_every,
         resume=resume,
@@ -366,3 +367,27 @@ def load_policy_model(
         raise ArtifactError(f"{folder}: weights do not fit its config ({exc})") from exc
     model.eval()
     return model, {**manifest, "env": spec.get("env")}
+
+
+def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
+    """The policy as it was at checkpoint `step` of a run (finished or still training)."""
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.train.runs import load_run_config
+
+    folder = Path(run) / POLICY / "checkpoints" / f"step_{step:07d}"
+    if not (folder / "model.safetensors").exists():
+        kept = sorted(p.name for p in (Path(run) / POLICY / "checkpoints").glob("step_*"))
+        raise ArtifactError(
+            f"{run}: no policy checkpoint at step {step} (kept: {', '.join(kept) or 'none'})"
+        )
+    cfg = load_run_config(run)
+    tok, tok_manifest = run_tokenizer(run)
+    tensors = load_tensors(folder / "model.safetensors")
+    model = VQBeT(cfg.policy, int(tensors["obs_normalizer.mean"].shape[0]), tok)
+    try:
+        model.load_state_dict(tensors)
+    except RuntimeError as exc:
+        raise ArtifactError(f"{folder}: weights do not fit the run's config ({exc})") from exc
+    env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
+    info = {"env": env, "checkpoint": step, "tokenizer_hash": tok_manifest["content_hash"]}
+    return model.eval(), info

@@ -1,0 +1,196 @@
+"""Record an environment's scripted expert into an episode store.
+
+Episode i uses seed `seed + i` for both the environment's reset and the expert's own random
+choices (its mode, its noise), so a collection is reproducible and its episodes can be made
+in any number of worker processes. The store is written beside the output under a temporary
+name and moved into place at the end, or at Ctrl-C with the episodes finished so far.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vqbet_cli.artifacts import ensure_writable_target, replace_path
+from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.envs.registry import get_spec, make_env, resolve_target
+from vqbet_cli.errors import NotAvailableError, UsageError
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class ExpertEpisode:
+    seed: int
+    obs: np.ndarray  # (T, O) observation before each action
+    actions: np.ndarray  # (T, A)
+    mode: int  # the expert's chosen behaviour (-1 when it has none)
+    success: bool
+    env_mode: int  # the behaviour the environment saw completed (-1: none)
+
+
+@dataclass
+class CollectSummary:
+    path: str
+    episodes: int
+    steps: int
+    success_rate: float
+    mode_counts: dict[int, int]
+    interrupted: bool
+
+
+def expert_factory(env_name: str) -> Callable[..., Any]:
+    """The `make_expert(env, rng, noise)` function of an environment, or a clear refusal."""
+    spec = get_spec(env_name)
+    if spec.expert is None:
+        raise NotAvailableError(f"environment '{env_name}' has no scripted expert to collect from")
+    return resolve_target(spec.expert)
+
+
+def run_expert_episode(env_name: str, seed: int, noise: float) -> ExpertEpisode:
+    """One episode of the environment's expert from `seed`."""
+    env = make_env(env_name)
+    expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise)
+    obs, info = env.reset(seed=seed)
+    expert.reset(obs)
+    observations, actions = [], []
+    while True:
+        action = np.asarray(expert.act(obs), dtype=np.float32)
+        observations.append(np.asarray(obs, dtype=np.float32))
+        actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    return ExpertEpisode(
+        seed=seed,
+        obs=np.stack(observations),
+        actions=np.stack(actions),
+        mode=int(getattr(expert, "mode", -1)),
+        success=bool(info.get("is_success", False)),
+        env_mode=int(info.get("mode", -1)),
+    )
+
+
+def _episode_job(job: tuple[str, int, float]) -> ExpertEpisode:
+    return run_expert_episode(*job)
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C is the parent's to handle; workers just stop when it terminates them.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _episodes(
+    env_name: str, seeds: list[int], noise: float, workers: int
+) -> Iterator[ExpertEpisode]:
+    jobs = [(env_name, s, noise) for s in seeds]
+    if workers <= 1:
+        yield from map(_episode_job, jobs)
+        return
+    import multiprocessing as mp
+
+    # Forked workers start instantly; results arrive in seed order.
+    with mp.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
+        try:
+            yield from pool.imap(_episode_job, jobs, chunksize=4)
+        except BaseException:
+            pool.terminate()
+            raise
+
+
+def collect_episodes(
+    env_name: str,
+    out: Path,
+    episodes: int,
+    *,
+    seed: int = 0,
+    noise: float = 0.0,
+    workers: int = 1,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> CollectSummary:
+    """Write `episodes` expert episodes to the store `out`.
+
+    Ctrl-C keeps the finished episodes: the store is closed, moved into place, and the
+    KeyboardInterrupt carries on to the caller.
+    """
+    if episodes < 1:
+        raise UsageError("--episodes must be >= 1")
+    if noise < 0 or not np.isfinite(noise):
+        raise UsageError("--noise must be a finite number >= 0")
+    if workers < 1:
+        raise UsageError("--workers must be >= 1")
+    out = Path(out)
+    expert_factory(env_name)
+    ensure_writable_target(out, force)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    spec = get_spec(env_name)
+    fps = getattr(spec.load(), "metadata", {}).get("render_fps")
+    store = EpisodeStore.create(
+        tmp,
+        env=env_name,
+        fps=fps,
+        obs_keys=["obs"],
+        action_keys=["action"],
+        attrs={"source": f"expert of {env_name}", "noise": noise, "seed0": seed},
+    )
+    seeds = list(range(seed, seed + episodes))
+    modes: dict[int, int] = {}
+    successes = 0
+    interrupted = False
+    try:
+        for done, ep in enumerate(_episodes(env_name, seeds, noise, workers), start=1):
+            store.append_episode(
+                {"obs": ep.obs, "action": ep.actions},
+                {
+                    "mode": np.int64(ep.mode),
+                    "env_mode": np.int64(ep.env_mode),
+                    "success": np.bool_(ep.success),
+                    "seed": np.int64(ep.seed),
+                },
+            )
+            successes += ep.success
+            modes[ep.mode] = modes.get(ep.mode, 0) + 1
+            if progress:
+                progress(done, episodes)
+    except KeyboardInterrupt:
+        interrupted = True
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    store.close()
+    n = store.n_episodes
+    if n == 0:
+        shutil.rmtree(tmp, ignore_errors=True)
+    else:
+        replace_path(tmp, out)
+    summary = CollectSummary(
+        path=str(out),
+        episodes=n,
+        steps=store.n_steps,
+        success_rate=successes / n if n else 0.0,
+        mode_counts=dict(sorted(modes.items())),
+        interrupted=interrupted,
+    )
+    if interrupted:
+        raise CollectInterrupted(summary)
+    return summary
+
+
+class CollectInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a collection; `summary` says what was kept."""
+
+    def __init__(self, summary: CollectSummary) -> None:
+        super().__init__(
+            f"interrupted: kept {summary.episodes} finished episodes in {summary.path}"
+        )
+        self.summary = summary

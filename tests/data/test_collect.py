@@ -1,0 +1,124 @@
+"""Generic expert collection, on a toy environment registered for the test."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from vqbet_cli.data.collect import CollectInterrupted, collect_episodes
+from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.data.validate import validate_store
+from vqbet_cli.envs import registry
+from vqbet_cli.errors import NotAvailableError, OutputExistsError
+
+
+class LineEnv(gym.Env):
+    """A point on a line that must reach one of two ends; the end reached is the mode."""
+
+    metadata = {"render_fps": 10}
+
+    def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN201
+        super().reset(seed=seed)
+        self.x = float(np.random.default_rng(seed).uniform(-0.5, 0.5))
+        return np.array([self.x], np.float32), {"mode": -1}
+
+    def step(self, action):  # noqa: ANN001, ANN201
+        self.x += float(np.asarray(action).reshape(-1)[0])
+        done = abs(self.x) >= 1.0
+        info = {"is_success": done, "mode": int(self.x > 0) if done else -1}
+        return np.array([self.x], np.float32), 0.0, done, False, info
+
+
+class LineExpert:
+    def __init__(self, rng: np.random.Generator, noise: float) -> None:
+        self.mode = int(rng.integers(2))
+        self.noise, self.rng = noise, rng
+        self.calls = 0
+
+    def reset(self, obs: np.ndarray) -> None:
+        self.calls = 0
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        step = 0.25 if self.mode == 1 else -0.25
+        return np.array([step + self.rng.normal(0, self.noise) if self.noise else step])
+
+
+def make_line_expert(env: LineEnv, rng: np.random.Generator, noise: float = 0.0) -> LineExpert:
+    return LineExpert(rng, noise)
+
+
+@pytest.fixture(autouse=True)
+def line_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    spec = registry.EnvSpec(
+        name="line",
+        entry_point=f"{__name__}:LineEnv",
+        gym_id="test/Line-v0",
+        description="toy",
+        expert=f"{__name__}:make_line_expert",
+    )
+    monkeypatch.setitem(registry.ENVS, "line", spec)
+
+
+def test_collect_writes_a_valid_store_with_modes(tmp_path: Path) -> None:
+    out = tmp_path / "line.zarr"
+    summary = collect_episodes("line", out, 12, seed=3)
+    assert summary.episodes == 12 and not summary.interrupted
+    assert validate_store(out) == []
+    store = EpisodeStore.open(out)
+    assert store.env == "line" and store.fps == 10
+    assert list(store.meta("seed")) == list(range(3, 15))
+    # The expert's chosen mode is the one the environment saw completed.
+    assert (store.meta("mode") == store.meta("env_mode")).all()
+    assert set(store.meta("mode")) == {0, 1}
+    assert summary.success_rate == 1.0
+    assert sum(summary.mode_counts.values()) == 12
+
+
+def test_collect_is_the_same_with_workers(tmp_path: Path) -> None:
+    one = collect_episodes("line", tmp_path / "a.zarr", 8, noise=0.05)
+    two = collect_episodes("line", tmp_path / "b.zarr", 8, noise=0.05, workers=2)
+    a, b = EpisodeStore.open(one.path), EpisodeStore.open(two.path)
+    assert np.array_equal(a.read("action"), b.read("action"))
+    assert np.array_equal(a.episode_ends, b.episode_ends)
+
+
+def test_collect_refuses_to_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "line.zarr"
+    collect_episodes("line", out, 2)
+    before = EpisodeStore.open(out).read("action")
+    with pytest.raises(OutputExistsError):
+        collect_episodes("line", out, 3, seed=50)
+    assert np.array_equal(EpisodeStore.open(out).read("action"), before)
+    assert collect_episodes("line", out, 3, seed=50, force=True).episodes == 3
+
+
+def test_interrupted_collect_keeps_finished_episodes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vqbet_cli.data.collect as collect
+
+    real = collect.run_expert_episode
+
+    def interrupt_at_five(env_name: str, seed: int, noise: float):  # noqa: ANN202
+        if seed == 5:
+            raise KeyboardInterrupt
+        return real(env_name, seed, noise)
+
+    monkeypatch.setattr(collect, "run_expert_episode", interrupt_at_five)
+    out = tmp_path / "line.zarr"
+    with pytest.raises(CollectInterrupted) as caught:
+        collect_episodes("line", out, 20)
+    assert caught.value.summary.episodes == 5
+    assert validate_store(out) == []
+    assert list(EpisodeStore.open(out).meta("seed")) == [0, 1, 2, 3, 4]
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_env_without_expert_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(NotAvailableError):
+        collect_episodes("pusht", tmp_path / "x.zarr", 1)
+    assert not (tmp_path / "x.zarr").exists()
