@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -39,16 +40,28 @@ def list_models(as_json: bool = typer.Option(False, "--json", help="Print JSON."
         return
     from rich.table import Table
 
-    table = Table("name", "env", "description", "final coverage")
+    table = Table("name", "env", "description", "headline result")
     for name, card in models.items():
-        metric = card.get("eval", {}).get("final_coverage", {}).get("mean")
         table.add_row(
-            f"zoo:{name}",
-            card.get("env", "-"),
-            card.get("description", ""),
-            "-" if metric is None else f"{metric:.3f}",
+            f"zoo:{name}", card.get("env", "-"), card.get("description", ""), _headline(card)
         )
     out.print(table)
+
+
+# The metrics that sum a model up, per environment, in the order shown.
+HEADLINE_METRICS = ("final_coverage", "p1", "p2")
+
+
+def _headline(card: dict[str, Any]) -> str:
+    evaluation = card.get("eval", {})
+    shown = [
+        f"{key} {evaluation[key]['mean']:.3f}"
+        for key in HEADLINE_METRICS
+        if isinstance(evaluation.get(key), dict)
+    ]
+    if "mode_entropy_bits" in evaluation:
+        shown.append(f"entropy {evaluation['mode_entropy_bits']:.2f} bits")
+    return ", ".join(shown) or "-"
 
 
 @app.command(
