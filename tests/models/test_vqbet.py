@@ -1,0 +1,71 @@
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vqbet_cli.config import PolicyConfig, TokenizerConfig
+from vqbet_cli.errors import UsageError
+from vqbet_cli.models.tokenizer import ActionTokenizer
+from vqbet_cli.models.vqbet import VQBeT
+
+
+def _model(offset_codes: str, autoregressive: bool = False) -> VQBeT:
+    torch.manual_seed(0)
+    tok = ActionTokenizer(
+        TokenizerConfig(chunk=2, layers=2, codebook_size=4, latent_dim=8, hidden_dim=16), 2
+    )
+    cfg = PolicyConfig(
+        obs_window=3,
+        n_layer=1,
+        n_head=2,
+        n_embd=16,
+        head_hidden=16,
+        dropout=0.0,
+        offset_codes=offset_codes,
+        autoregressive=autoregressive,
+    )
+    return VQBeT(cfg, 5, tok)
+
+
+def _batch() -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(1)
+    return torch.randn(6, 3, 5, generator=gen), torch.randn(6, 3, 2, 2, generator=gen)
+
+
+def test_sampled_offset_codes_are_the_only_difference(monkeypatch: pytest.MonkeyPatch) -> None:
+    obs, chunks = _batch()
+    true_model, sampled_model = _model("true"), _model("sampled")
+    sampled_model.load_state_dict(true_model.state_dict())
+    true_loss, true_metrics = true_model.loss(obs, chunks)
+    sampled_loss, sampled_metrics = sampled_model.loss(obs, chunks)
+    # Code losses do not depend on how the offset is trained; the offset loss does.
+    assert sampled_metrics["code0_focal"] == true_metrics["code0_focal"]
+    assert sampled_metrics["offset_l1"] != true_metrics["offset_l1"]
+    # Drawing the target's own codes gives back the true-code loss exactly.
+    monkeypatch.setattr(
+        VQBeT, "_sample", lambda self, feats, logits: self.tokenizer.encode(chunks.flatten(0, 1))
+    )
+    torch.testing.assert_close(sampled_model.loss(obs, chunks)[0], true_loss)
+    assert float(sampled_loss.detach()) != float(true_loss.detach())
+
+
+@pytest.mark.parametrize("autoregressive", [False, True])
+def test_offset_codes_follow_the_predicted_distribution(autoregressive: bool) -> None:
+    model = _model("sampled", autoregressive)
+    feats = torch.zeros(4000, 16)
+    logits = [torch.tensor([[4.0, 0.0, 0.0, 0.0]]).expand(4000, 4) for _ in range(2)]
+    if autoregressive:
+        # The autoregressive heads draw from their own logits: check the draw is legal.
+        codes = model._sample(feats, logits)
+        assert codes.shape == (4000, 2) and int(codes.max()) < 4
+        return
+    torch.manual_seed(0)
+    codes = model._sample(feats, logits)
+    expected = torch.e**4 / (torch.e**4 + 3)
+    share = float((codes[:, 0] == 0).float().mean())
+    assert abs(share - expected) < 0.03
+
+
+def test_unknown_offset_codes_are_refused() -> None:
+    with pytest.raises(UsageError, match="offset_codes"):
+        PolicyConfig(offset_codes="predicted").validate()
