@@ -8,8 +8,10 @@ __version__ = "0.1.0"
 __all__ = ["__version__", "load_policy"]
 
 
-def load_policy(path_or_zoo_name: Any, device: str = "cpu", sampling: Any = None) -> Any:
+def load_policy(
+    path_or_zoo_name: Any, device: str = "cpu", sampling: Any = None, checkpoint: int | None = None
+) -> Any:
     """Load a trained policy: a run directory or `zoo:NAME`. See docs/api.md."""
     from vqbet_cli.models.policy import load_policy as _load
 
-    return _load(path_or_zoo_name, device=device, sampling=sampling)
+    return _load(path_or_zoo_name, device=device, sampling=sampling, checkpoint=checkpoint)

@@ -33,22 +33,48 @@ def export_run(
     commands: list[str],
     evals: list[Path],
     force: bool = False,
+    checkpoint: int | None = None,
 ) -> dict[str, Any]:
-    """Copy a trained run's artefacts into a zoo folder and write its card."""
+    """Copy a trained run's artefacts into a zoo folder and write its card.
+
+    `checkpoint`: ship the policy as it was at that training step instead of the last one.
+    """
+    import tempfile
+
     run = Path(run)
-    for stage in (TOKENIZER, POLICY):
-        read_manifest(run / stage, stage)  # verified before anything is copied
-    policy_metrics = json.loads((run / POLICY / "metrics.json").read_text())
+    read_manifest(run / TOKENIZER, TOKENIZER)  # verified before anything is copied
+    with tempfile.TemporaryDirectory() as scratch:
+        policy_dir = run / POLICY
+        if checkpoint is not None:
+            from vqbet_cli.train.stages import save_checkpoint_policy
+
+            policy_dir = Path(scratch) / POLICY
+            save_checkpoint_policy(run, checkpoint, policy_dir)
+        return _export(run, policy_dir, Path(dest), name, description, commands, evals, force)
+
+
+def _export(
+    run: Path,
+    policy_dir: Path,
+    dest: Path,
+    name: str,
+    description: str,
+    commands: list[str],
+    evals: list[Path],
+    force: bool,
+) -> dict[str, Any]:
+    policy_manifest = read_manifest(policy_dir, POLICY)
+    policy_metrics = json.loads((policy_dir / "metrics.json").read_text())
     tok_metrics = json.loads((run / TOKENIZER / "metrics.json").read_text())
     run_manifest = read_manifest(run, "run", verify=False)
     card: dict[str, Any] = {
         "name": name,
         "description": description,
-        "env": _policy_env(run),
+        "env": _policy_env(policy_dir),
         "data": run_manifest.get("data"),
         "data_fingerprint": run_manifest.get("data_fingerprint"),
         "tokenizer_hash": run_manifest.get("tokenizer_hash"),
-        "policy_hash": run_manifest.get("policy_hash"),
+        "policy_hash": policy_manifest["content_hash"],
         "training": policy_metrics.get("training"),
         "tokenizer_training": tok_metrics.get("training"),
         "tokenizer_holdout": tok_metrics.get("holdout"),
@@ -60,12 +86,11 @@ def export_run(
         card["eval"] = card["evaluations"][0]
     # The folder may already hold the model's recipe (its config and script): only the
     # artefacts, the run config, the sampling recommendation and the card are written.
-    dest = Path(dest)
     ensure_writable_target(dest / CARD, force)
-    for stage in (TOKENIZER, POLICY):
+    for stage, source in ((TOKENIZER, run / TOKENIZER), (POLICY, policy_dir)):
         with atomic_directory(dest / stage, force=force) as tmp:
             shutil.copytree(
-                run / stage, tmp, dirs_exist_ok=True, ignore=shutil.ignore_patterns("checkpoints")
+                source, tmp, dirs_exist_ok=True, ignore=shutil.ignore_patterns("checkpoints")
             )
     for name in ("config.yaml", SAMPLING_FILE):
         if (run / name).exists():
@@ -80,10 +105,10 @@ def _sampling(run: Path) -> dict[str, Any]:
     return vars(default_sampling(run))
 
 
-def _policy_env(run: Path) -> str | None:
+def _policy_env(policy_dir: Path) -> str | None:
     from vqbet_cli.config import load_yaml
 
-    return load_yaml(run / POLICY / "config.yaml").get("env")
+    return load_yaml(policy_dir / "config.yaml").get("env")
 
 
 def _eval_summary(path: Path) -> dict[str, Any]:

@@ -171,3 +171,28 @@ def test_zoo_add_list_show_and_load(
     assert policy.act([256.0] * 20).shape == (2,)
     result = cli("zoo", "show", "huge")
     _one_line_error(result, 2)
+
+
+def test_zoo_add_ships_a_chosen_checkpoint(cli, tmp_path: Path, tiny) -> None:
+    import numpy as np
+
+    import vqbet_cli
+
+    data, config = tiny
+    run = tmp_path / "r"
+    assert (
+        cli("train", "--stage", "all", "--data", data, "--run", run, "--config", config).code == 0
+    )
+    result = cli(
+        "zoo", "add", run, "--name", "early", "--out", tmp_path / "early", "--checkpoint", 10
+    )
+    assert result.code == 0, result.stderr
+    card = json.loads((tmp_path / "early" / "card.json").read_text())
+    assert card["training"]["steps"] == 10 and card["training"]["of_steps"] == 20
+    obs = np.full(20, 200.0, dtype=np.float32)
+    early = vqbet_cli.load_policy(tmp_path / "early")
+    at_ten = vqbet_cli.load_policy(run, checkpoint=10)
+    last = vqbet_cli.load_policy(run)
+    assert np.array_equal(early.act(obs), at_ten.act(obs))
+    assert not np.array_equal(early.act(obs), last.act(obs))
+    assert card["policy_hash"] != json.loads((run / "manifest.json").read_text())["policy_hash"]

@@ -79,11 +79,21 @@ def add(
     command: list[str] = typer.Option([], "--command", help="A command that made it (repeat)."),
     evals: list[Path] = typer.Option([], "--eval", help="An eval metrics.json (repeat)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing zoo folder."),
+    checkpoint: int = typer.Option(
+        None, "--checkpoint", help="Ship the policy of this training step, not the last."
+    ),
 ) -> None:
     from vqbet_cli.zoo_export import export_run
 
     export_run(
-        run, dest, name=name, description=description, commands=command, evals=evals, force=force
+        run,
+        dest,
+        name=name,
+        description=description,
+        commands=command,
+        evals=evals,
+        force=force,
+        checkpoint=checkpoint,
     )
     out.print(f"wrote {dest}", highlight=False)
 

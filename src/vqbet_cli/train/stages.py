@@ -42,7 +42,7 @@ from vqbet_cli.train.data import (
     step_windows,
 )
 from vqbet_cli.train.loop import LoopResult, train_loop
-from vqbet_cli.train.runs import POLICY, TOKENIZER, update_run_manifest
+from vqbet_cli.train.runs import POLICY, TOKENIZER, load_run_config, update_run_manifest
 
 
 def resolve_device(name: str) -> torch.device:
@@ -372,7 +372,6 @@ def load_policy_model(
 def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
     """The policy as it was at checkpoint `step` of a run (finished or still training)."""
     from vqbet_cli.data.store import EpisodeStore
-    from vqbet_cli.train.runs import load_run_config
 
     folder = Path(run) / POLICY / "checkpoints" / f"step_{step:07d}"
     if not (folder / "model.safetensors").exists():
@@ -391,3 +390,28 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
     env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
     info = {"env": env, "checkpoint": step, "tokenizer_hash": tok_manifest["content_hash"]}
     return model.eval(), info
+
+
+def save_checkpoint_policy(run: Path, step: int, folder: Path) -> dict[str, Any]:
+    """Write the policy of checkpoint `step` as a policy artefact in `folder`, the same as
+    training would have written had it stopped at that step (its log line as metrics)."""
+    model, _ = load_checkpoint_model(run, step)
+    cfg = load_run_config(run)
+    tok_manifest = read_manifest(Path(run) / TOKENIZER, "tokenizer")
+    log = Path(run) / POLICY / "log.jsonl"
+    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    at_step = next((r for r in rows if r["step"] == step), {})
+    metrics = {
+        "training": {
+            "steps": step,
+            "seconds": at_step.get("elapsed_s"),
+            "samples_per_s": at_step.get("samples_per_s"),
+            "of_steps": cfg.train.steps,
+        },
+        "final": {k: v for k, v in at_step.items() if k not in ("step", "elapsed_s")},
+        "params": sum(p.numel() for p in model.parameters()),
+    }
+    save_policy(
+        folder, model, metrics, load_demonstrations(cfg.data), tok_manifest["content_hash"], cfg
+    )
+    return metrics
