@@ -7,6 +7,7 @@ policy:
   beta: 0.1
   primary_weight: 1.0
   offset_weight: 10.0
+  offset_codes: sampled
   focal_gamma: 2.0
   autoregressive: false
   offset: true
@@ -22,6 +23,7 @@ train:
   warmup_steps: 500
   grad_clip: 1.0
   checkpoint_every: 2000
+  keep_checkpoints: 10
   log_every: 50
   holdout_fraction: 0.0
   seed: 0
