@@ -14,7 +14,7 @@ def _episode(**info: object) -> Episode:
 
 def test_entropy_bits() -> None:
     assert entropy_bits([5, 5, 5, 5]) == pytest.approx(2.0)
-    assert entropy_bits([10, 0, 0, 0]) == 0.0
+    assert str(entropy_bits([10, 0, 0, 0])) == "0.0"  # not -0.0
     assert entropy_bits([0, 0]) == 0.0
     assert entropy_bits([1, 3]) == pytest.approx(-(0.25 * math.log2(0.25) + 0.75 * math.log2(0.75)))
 

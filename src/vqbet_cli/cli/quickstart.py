@@ -20,9 +20,11 @@ finish in minutes on a laptop CPU; --full trains the paper-sized run (much longe
 
 Example: vqbet quickstart --out quickstart/"""
 
-# (demos collected, training recipe, evaluation episodes) for the quick and the full run.
-QUICK = {"episodes": 500, "recipe": "blockpush_quick", "eval_episodes": 50}
+# Demos collected, training recipe and evaluation episodes for the quick and the full run.
+QUICK = {"episodes": 1000, "recipe": "blockpush_quick", "eval_episodes": 50}
 FULL = {"episodes": 1000, "recipe": "blockpush", "eval_episodes": 100}
+# BlockPush's recommended sampling, chosen on seeds 200000.. with zoo:blockpush's run.
+SAMPLING = {"temperature": 0.5}
 EVAL_SEED = 100000
 
 
@@ -39,11 +41,12 @@ def quickstart(
 ) -> None:
     from vqbet_cli.artifacts import atomic_write_text, ensure_writable_target
     from vqbet_cli.cli.train import run_stages
+    from vqbet_cli.config import dump_yaml
     from vqbet_cli.data.collect import collect_episodes
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.blockpush import N_MODES, mode_name
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
-    from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.models.policy import SAMPLING_FILE, load_policy
     from vqbet_cli.recipes import recipe_path
 
     plan = FULL if full else QUICK
@@ -80,6 +83,7 @@ def quickstart(
         force=force,
     )
     timings["train_s"] = time.perf_counter() - start - timings["collect_s"]
+    atomic_write_text(run / SAMPLING_FILE, dump_yaml(SAMPLING))
 
     err.print(f"4/4 evaluating on {plan['eval_episodes']} new seeds", highlight=False)
     policy = load_policy(run, device=device)

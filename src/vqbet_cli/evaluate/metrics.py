@@ -26,7 +26,8 @@ def entropy_bits(counts: Sequence[int]) -> float:
     total = sum(counts)
     if total == 0:
         return 0.0
-    return float(-sum(c / total * math.log2(c / total) for c in counts if c > 0))
+    # + 0.0 turns the -0.0 of a single outcome into 0.0.
+    return float(-sum(c / total * math.log2(c / total) for c in counts if c > 0)) + 0.0
 
 
 def blockpush_metrics(episodes: Sequence[Any]) -> dict[str, Any]:

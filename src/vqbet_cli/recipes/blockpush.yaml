@@ -17,7 +17,7 @@ policy:
   n_embd: 72
   beta: 0.1
 train:
-  steps: 15000
+  steps: 20000
   batch_size: 256
-  lr: 0.0003
+  lr: 0.0006
   checkpoint_every: 1000

@@ -16,7 +16,7 @@ policy:
   n_embd: 72
   beta: 0.1
 train:
-  steps: 3000
+  steps: 7000
   batch_size: 256
-  lr: 0.0003
-  checkpoint_every: 500
+  lr: 0.0006
+  checkpoint_every: 1000
