@@ -26,8 +26,6 @@ NOT_AVAILABLE = [
     ["ablate"],
     ["benchmark"],
     ["deploy", "--robot", "stretch"],
-    ["quickstart"],
-    ["data", "collect", "--env", "pusht", "--out", "x.zarr"],
     ["train", "--method", "bc"],
 ]
 
