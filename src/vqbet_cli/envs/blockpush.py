@@ -40,7 +40,7 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
-from vqbet_cli.envs.reset_options import start_state
+from vqbet_cli.envs.options import checked_render_mode, start_state
 
 OBS_FIELDS = [
     "block0_x",
@@ -260,11 +260,9 @@ class BlockPushEnv(gym.Env):
     def __init__(
         self, render_mode: str | None = None, render_size: int = 96, max_steps: int = MAX_STEPS
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, not {max_steps}")
-        self.render_mode = render_mode
+        self.render_mode = checked_render_mode(render_mode)
         self.render_size = int(render_size)
         self.max_steps = int(max_steps)
         # Blocks can be pushed past the pusher's workspace (by the contact distance plus at

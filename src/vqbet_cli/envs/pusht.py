@@ -18,6 +18,7 @@ import pymunk
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
+from vqbet_cli.envs.options import checked_render_mode, start_state
 from vqbet_cli.envs.pusht_geometry import (
     AGENT_RADIUS,
     GOAL_POSE,
@@ -30,7 +31,6 @@ from vqbet_cli.envs.pusht_geometry import (
     rotation,
     t_parts_world,
 )
-from vqbet_cli.envs.reset_options import start_state
 
 SIM_HZ = 100
 CONTROL_HZ = 10
@@ -174,9 +174,7 @@ class PushTEnv(gym.Env):
     def __init__(
         self, render_mode: str | None = None, render_size: int = 96, max_steps: int = MAX_STEPS
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.render_mode = render_mode
+        self.render_mode = checked_render_mode(render_mode)
         self.render_size = int(render_size)
         self.max_steps = int(max_steps)
         # Keypoints leave the walled area by a few pixels when the block is pressed into a

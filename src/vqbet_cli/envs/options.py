@@ -1,4 +1,4 @@
-"""What every environment's `reset(options=...)` accepts beyond a seed."""
+"""Constructor and `reset(options=...)` arguments every environment checks the same way."""
 
 from __future__ import annotations
 
@@ -15,3 +15,10 @@ def start_state(options: dict[str, Any] | None, size: int) -> np.ndarray | None:
     if state.shape != (size,) or not np.all(np.isfinite(state)):
         raise ValueError(f"options['state'] must be {size} finite numbers")
     return state
+
+
+def checked_render_mode(render_mode: str | None) -> str | None:
+    """None or "rgb_array", the render modes the environments support."""
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
+    return render_mode
