@@ -16,7 +16,7 @@ HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, eva
 BlockPush has 4 ways to succeed (which block to which target first) and the oracle picks
 one at random in every demo. The closing table shows how often the demos and the trained
 policy took each one, and the policy's p1 (a block in a target) and p2 (both). The defaults
-finish in minutes on a laptop CPU; --full trains the paper-sized run (much longer).
+finish in about 7 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
 
 Example: vqbet quickstart --out quickstart/"""
 
