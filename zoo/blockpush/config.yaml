@@ -1,4 +1,4 @@
-data: runs/data/blockpush-clean.zarr
+data: runs/data/blockpush-n003.zarr
 tokenizer:
   chunk: 1
   layers: 2

@@ -16,15 +16,18 @@ HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, eva
 BlockPush has 4 ways to succeed (which block to which target first) and the oracle picks
 one at random in every demo. The closing table shows how often the demos and the trained
 policy took each one, and the policy's p1 (a block in a target) and p2 (both). The defaults
-finish in about 7 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
+finish in about 6 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
 
 Example: vqbet quickstart --out quickstart/"""
 
 # Demos collected, training recipe and evaluation episodes for the quick and the full run.
 QUICK = {"episodes": 1000, "recipe": "blockpush_quick", "eval_episodes": 50}
 FULL = {"episodes": 1000, "recipe": "blockpush", "eval_episodes": 100}
+# A little action noise in the demos shows the policy how to recover from overshooting a
+# target (zoo:blockpush's recipe; docs/results.md).
+DEMO_NOISE = 0.003
 # BlockPush's recommended sampling, chosen on seeds 200000.. with zoo:blockpush's run.
-SAMPLING = {"temperature": 0.5}
+SAMPLING = {"temperature": 1.0}
 EVAL_SEED = 100000
 
 
@@ -62,6 +65,7 @@ def quickstart(
             "blockpush",
             data,
             plan["episodes"],
+            noise=DEMO_NOISE,
             workers=workers,
             force=force,
             progress=lambda done, total: bar.update(done, total),
