@@ -62,7 +62,7 @@ def rollout(
         EpisodeStore.create(
             tmp,
             env=env,
-            fps=getattr(get_spec(env).load(), "metadata", {}).get("render_fps"),
+            fps=get_spec(env).fps,
             obs_keys=["obs"],
             action_keys=["action"],
             attrs={"source": {"format": "rollout", "policy": loaded.info.get("path")}},

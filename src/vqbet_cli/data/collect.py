@@ -133,12 +133,10 @@ def collect_episodes(
     ensure_writable_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    spec = get_spec(env_name)
-    fps = getattr(spec.load(), "metadata", {}).get("render_fps")
     store = EpisodeStore.create(
         tmp,
         env=env_name,
-        fps=fps,
+        fps=get_spec(env_name).fps,
         obs_keys=["obs"],
         action_keys=["action"],
         attrs={"source": f"expert of {env_name}", "noise": noise, "seed0": seed},

@@ -26,6 +26,11 @@ class EnvSpec:
     def load(self) -> Callable[..., Any]:
         return resolve_target(self.entry_point)
 
+    @property
+    def fps(self) -> float | None:
+        """The environment's control rate (its Gymnasium `render_fps`), for stored episodes."""
+        return getattr(self.load(), "metadata", {}).get("render_fps")
+
 
 ENVS: dict[str, EnvSpec] = {
     spec.name: spec
