@@ -9,7 +9,10 @@ __all__ = ["__version__", "load_policy"]
 
 
 def load_policy(
-    path_or_zoo_name: Any, device: str = "cpu", sampling: Any = None, checkpoint: int | None = None
+    path_or_zoo_name: Any,
+    device: str = "cpu",
+    sampling: Any = None,
+    checkpoint: int | str | None = None,
 ) -> Any:
     """Load a trained policy: a run directory or `zoo:NAME`. See docs/api.md."""
     from vqbet_cli.models.policy import load_policy as _load

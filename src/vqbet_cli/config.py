@@ -106,9 +106,28 @@ class TrainConfig:
     log_every: int = 50
     holdout_fraction: float = 0.0
     seed: int = 0
+    # Closed-loop evaluation every this many steps in the data's environment, keeping the
+    # best policy in policy/best/ (0 = off).
+    eval_every: int = 0
+    eval_episodes: int = 20
+    # First environment seed of those evaluations: a range apart from `vqbet eval`'s default
+    # (100000..), so the checkpoint is not chosen on the seeds its results are reported on.
+    eval_seed: int = 200000
 
     def validate(self) -> None:
-        _positive(self, "steps", "batch_size", "checkpoint_every", "keep_checkpoints", "log_every")
+        _positive(
+            self,
+            "steps",
+            "batch_size",
+            "checkpoint_every",
+            "keep_checkpoints",
+            "log_every",
+            "eval_episodes",
+        )
+        if self.eval_every < 0:
+            raise UsageError("TrainConfig.eval_every must be >= 0 (0 turns evaluation off)")
+        if self.eval_seed < 0:
+            raise UsageError("TrainConfig.eval_seed must be >= 0")
 
 
 @dataclass

@@ -33,11 +33,12 @@ def export_run(
     commands: list[str],
     evals: list[Path],
     force: bool = False,
-    checkpoint: int | None = None,
+    checkpoint: int | str | None = None,
 ) -> dict[str, Any]:
     """Copy a trained run's artefacts into a zoo folder and write its card.
 
-    `checkpoint`: ship the policy as it was at that training step instead of the last one.
+    `checkpoint`: ship the policy as it was at that training step, or "best", instead of
+    the last one.
     """
     import tempfile
 
@@ -89,9 +90,9 @@ def _export(
     ensure_writable_target(dest / CARD, force)
     for stage, source in ((TOKENIZER, run / TOKENIZER), (POLICY, policy_dir)):
         with atomic_directory(dest / stage, force=force) as tmp:
-            shutil.copytree(
-                source, tmp, dirs_exist_ok=True, ignore=shutil.ignore_patterns("checkpoints")
-            )
+            # Training leftovers (checkpoints, the periodic-evaluation best) stay in the run.
+            skipped = shutil.ignore_patterns("checkpoints", "best")
+            shutil.copytree(source, tmp, dirs_exist_ok=True, ignore=skipped)
     for name in ("config.yaml", SAMPLING_FILE):
         if (run / name).exists():
             atomic_write_text(dest / name, (run / name).read_text())

@@ -196,3 +196,76 @@ def test_zoo_add_ships_a_chosen_checkpoint(cli, tmp_path: Path, tiny) -> None:
     assert np.array_equal(early.act(obs), at_ten.act(obs))
     assert not np.array_equal(early.act(obs), last.act(obs))
     assert card["policy_hash"] != json.loads((run / "manifest.json").read_text())["policy_hash"]
+
+
+def test_eval_every_keeps_the_best_policy_and_zoo_ships_it(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+
+    import vqbet_cli
+    from tests.train.test_eval_every import use_short_pusht
+
+    use_short_pusht(monkeypatch)
+    data, config = tiny
+    run = tmp_path / "r"
+    result = cli(
+        "train",
+        "--stage",
+        "all",
+        "--data",
+        data,
+        "--run",
+        run,
+        "--config",
+        config,
+        "--eval-every",
+        8,
+        "--eval-episodes",
+        2,
+        "--eval-seed",
+        7,
+    )
+    assert result.code == 0, result.stderr
+    records = [json.loads(line) for line in (run / "policy/evals.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [8, 16, 20]
+    assert {(r["episodes"], r["seed0"]) for r in records} == {(2, 7)}
+    assert result.stderr.count("eval step ") == 3
+    evals = json.loads((run / "last_train.json").read_text())["policy"]["evals"]
+    best = max(records, key=lambda r: r["value"])
+    assert (evals["metric"], evals["best_step"]) == ("final_coverage", best["step"])
+    assert f"best policy: step {best['step']}, final_coverage" in result.stdout
+    result = cli(
+        "zoo", "add", run, "--name", "best", "--out", tmp_path / "z", "--checkpoint", "best"
+    )
+    assert result.code == 0, result.stderr
+    card = json.loads((tmp_path / "z" / "card.json").read_text())
+    assert card["training"]["steps"] == best["step"] and card["training"]["of_steps"] == 20
+    shipped, kept = (
+        vqbet_cli.load_policy(tmp_path / "z"),
+        vqbet_cli.load_policy(run, checkpoint="best"),
+    )
+    for key, value in kept.model.state_dict().items():
+        assert torch.equal(shipped.model.state_dict()[key], value), key
+    result = cli("zoo", "add", run, "--name", "x", "--out", tmp_path / "x", "--checkpoint", "good")
+    _one_line_error(result, 2)
+    assert "checkpoint must be a training step or 'best'" in result.stderr
+
+
+def test_eval_every_refuses_an_unregistered_environment_up_front(cli, tmp_path: Path, tiny) -> None:
+    import zarr
+
+    _, config = tiny
+    data = make_store(tmp_path / "elsewhere.zarr")
+    zarr.open_group(str(data), mode="r+").attrs["env"] = "elsewhere"
+    run = tmp_path / "r"
+    args = ("--data", data, "--run", run, "--config", config, "--eval-every", 5)
+    result = cli("train", "--stage", "all", *args)
+    _one_line_error(result, 2)
+    assert "environment 'elsewhere' is not registered" in result.stderr
+    assert not (run / "tokenizer").exists() and not (run / "policy").exists()
+    # Without --eval-every the same data trains.
+    assert cli("tokenize", "--data", data, "--run", run, "--config", config).code == 0
+    result = cli("train", "--stage", "gpt", "--run", run, "--eval-every", 5)
+    _one_line_error(result, 2)
+    assert not (run / "policy").exists()

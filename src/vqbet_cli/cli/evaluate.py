@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -90,51 +91,214 @@ def evaluate(
         None, "--action-horizon", help="Receding: actions per prediction."
     ),
     sample_seed: int = typer.Option(None, "--sample-seed", help="Seed of the policy's sampling."),
-    batch: int = typer.Option(50, "--batch", help="Environments stepped side by side."),
+    batch: int = typer.Option(
+        50, "--batch", help="Environments stepped side by side (1 = one episode at a time)."
+    ),
+    workers: int = typer.Option(
+        1, "--workers", help="Processes stepping the environments (1 = in this process)."
+    ),
     threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
-    checkpoint: int = typer.Option(
-        None, "--checkpoint", help="Evaluate the run's policy checkpoint of this training step."
+    checkpoint: str = typer.Option(
+        None,
+        "--checkpoint",
+        help="Evaluate the run's checkpoint of this training step, or 'best' (--eval-every).",
+    ),
+    data: Path = typer.Option(
+        None,
+        "--data",
+        help="Episode store whose outcomes to compare with (default: the policy's training data).",
+    ),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write trajectory plots."),
+    compare: tuple[Path, Path] | None = typer.Option(
+        None,
+        "--compare",
+        help="Print two evaluations (eval folders or metrics.json) side by side; runs nothing.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    from vqbet_cli.artifacts import atomic_write_text
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.evaluate.rollouts import measure_latency, run_episodes, summarise
 
+    if compare is not None:
+        _compare(compare[0], compare[1], as_json)
+        return
     if episodes < 1:
         raise UsageError("--episodes must be >= 1")
+    if batch < 1 or workers < 1:
+        raise UsageError("--batch and --workers must be >= 1")
     if threads is not None:
         import torch
 
         torch.set_num_threads(threads)
+    from vqbet_cli.train.stages import parse_checkpoint
+
+    step = parse_checkpoint(checkpoint)
     sampling = sampling_options(temperature, chunk_mode, action_horizon, sample_seed)
-    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, checkpoint)
-    seeds = list(range(seed, seed + episodes))
-    start = time.perf_counter()
-    with progress_bar("evaluating", total=episodes) as bar:
-        results = run_episodes(
-            loaded,
-            env,
-            seeds,
-            batch_size=batch,
-            progress=lambda done, total: bar.update(done, total),
-        )
-    metrics: dict[str, Any] = summarise(env, seeds, results)
-    metrics["wall_s"] = round(time.perf_counter() - start, 2)
-    metrics.update(measure_latency(loaded, env, seed))
-    metrics["policy"] = loaded.info.get("path")
-    metrics["policy_hash"] = loaded.info.get("content_hash")
-    metrics["sampling"] = vars(loaded.sampling)
-    metrics["per_episode"] = [e.summary() for e in results]
-    step = f"-step{checkpoint}" if checkpoint is not None else ""
-    eval_id = f"{env}{step}-seed{seed}-n{episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
-    folder = eval_root / eval_id
-    atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step)
+    options = EvalOptions(episodes, seed, batch, workers, data, plots)
+    metrics, folder = run_evaluation(loaded, env, eval_root, options, step)
     if as_json:
         print_json({k: v for k, v in metrics.items() if k != "per_episode"})
     else:
         _print_table(metrics)
-    err.print(f"wrote {folder}/metrics.json", highlight=False)
+    err.print(f"wrote {folder}/metrics.json and {folder}/report.md", highlight=False)
+
+
+@dataclass
+class EvalOptions:
+    episodes: int
+    seed: int
+    batch: int = 50
+    workers: int = 1
+    data: Path | None = None
+    plots: bool = True
+
+
+def run_evaluation(
+    loaded: Any, env: str, eval_root: Path, options: EvalOptions, checkpoint: Any = None
+) -> tuple[dict[str, Any], Path]:
+    """Roll out, measure, compare with the data, and write metrics.json, plots and
+    report.md into a new folder under `eval_root`."""
+    import numpy as np
+
+    from vqbet_cli import __version__
+    from vqbet_cli.artifacts import atomic_write_text, sha256_file
+    from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.evaluate.report import write_report
+    from vqbet_cli.evaluate.rollouts import (
+        Timing,
+        episode_outcomes,
+        measure_latency,
+        run_episodes,
+        summarise,
+    )
+
+    seeds = list(range(options.seed, options.seed + options.episodes))
+    timing = Timing()
+    start = time.perf_counter()
+    with progress_bar("evaluating", total=options.episodes) as bar:
+        results = run_episodes(
+            loaded,
+            env,
+            seeds,
+            record=options.plots,
+            batch_size=options.batch,
+            workers=options.workers,
+            progress=lambda done, total: bar.update(done, total),
+            timing=timing,
+        )
+    wall = time.perf_counter() - start
+    data_side = _data_side(options.data, loaded.info, env)
+    labels = data_side.labels if data_side is not None else None
+    metrics: dict[str, Any] = summarise(env, seeds, results, labels)
+    metrics["data"] = data_side.path if data_side is not None else None
+    metrics["wall_s"] = round(wall, 2)
+    metrics["policy_s"] = round(timing.policy_s, 2)
+    metrics["env_s"] = round(timing.env_s, 2)
+    metrics["batch"], metrics["workers"] = options.batch, options.workers
+    metrics.update(measure_latency(loaded, env, options.seed))
+    metrics["policy"] = loaded.info.get("path")
+    metrics["policy_hash"] = loaded.info.get("content_hash")
+    metrics["sampling"] = vars(loaded.sampling)
+    metrics["command"] = _command_line()
+    metrics["per_episode"] = [e.summary() for e in results]
+    step = f"-step{checkpoint}" if checkpoint is not None else ""
+    eval_id = f"{env}{step}-seed{options.seed}-n{options.episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
+    folder = eval_root / eval_id
+    atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    written: list[Path] = []
+    if options.plots:
+        from vqbet_cli.evaluate.plots import Trajectory, write_eval_plots
+
+        outcomes = episode_outcomes(env, results)
+        trajectories = [
+            Trajectory(np.stack(e.obs), label)
+            for e, label in zip(results, outcomes, strict=True)
+            if e.obs
+        ]
+        score_key = get_spec(env).score
+        scores = [float(e.final_info.get(score_key, 0.0)) for e in results]
+        written = write_eval_plots(
+            env,
+            trajectories,
+            data_side.trajectories if data_side is not None else None,
+            scores,
+            score_key,
+            folder,
+        )
+    hashes = {
+        "policy": metrics["policy_hash"],
+        "tokenizer": loaded.info.get("tokenizer_hash"),
+        "data (fingerprint)": data_side.fingerprint if data_side is not None else None,
+        "metrics.json": sha256_file(folder / "metrics.json"),
+    }
+    write_report(folder, metrics, metrics["command"], __version__, hashes, written)
+    return metrics, folder
+
+
+def _command_line() -> str:
+    import shlex
+    import sys
+
+    return " ".join(["vqbet", *(shlex.quote(a) for a in sys.argv[1:])])
+
+
+def _data_side(data: Path | None, info: dict[str, Any], env: str) -> Any:
+    """The data to compare with: the one named, else the policy's own training data when it
+    is still where it was and unchanged; None (with a note) when there is none."""
+    from vqbet_cli.errors import DataError
+    from vqbet_cli.evaluate.datasets import read_data_side
+
+    if data is not None:
+        if not Path(data).exists():
+            raise DataError(f"{data}: no such episode store")
+        return read_data_side(Path(data), env)
+    recorded = info.get("data")
+    if not recorded or not Path(recorded).exists():
+        err.print(
+            f"note: the training data ({recorded or 'unrecorded'}) is not here;"
+            " pass --data to compare outcomes with it",
+            highlight=False,
+        )
+        return None
+    side = read_data_side(Path(recorded), env)
+    if info.get("data_fingerprint") and side.fingerprint != info["data_fingerprint"]:
+        err.print(
+            f"note: {recorded} changed since training; pass --data to compare with it anyway",
+            highlight=False,
+        )
+        return None
+    return side
+
+
+def _compare(a: Path, b: Path, as_json: bool) -> None:
+    from rich.table import Table
+
+    from vqbet_cli.evaluate.report import compare_rows, read_metrics
+
+    left, right = read_metrics(a), read_metrics(b)
+    rows = compare_rows(left, right)
+    if as_json:
+        print_json(
+            {
+                "a": str(a),
+                "b": str(b),
+                "metrics": [{"metric": m, "a": va, "b": vb, "diff": d} for m, va, vb, d in rows],
+            }
+        )
+        return
+
+    def cell(value: float | None, signed: bool = False) -> str:
+        if value is None:
+            return "-"
+        return f"{value:+.4g}" if signed else f"{value:.4g}"
+
+    table = Table("metric", f"A: {a}", f"B: {b}", "B - A", title="evaluations compared")
+    for metric, va, vb, diff in rows:
+        table.add_row(metric, cell(va), cell(vb), cell(diff, signed=True))
+    out.print(table)
+    for key in ("outcomes", "data_outcomes"):
+        if key in left or key in right:
+            out.print(f"{key}: A {left.get(key)}  B {right.get(key)}", highlight=False)
 
 
 def _print_table(m: dict[str, Any]) -> None:
@@ -156,8 +320,15 @@ def _print_table(m: dict[str, Any]) -> None:
             f"entropy {m['mode_entropy_bits']:.2f} bits",
             highlight=False,
         )
+    if m.get("outcomes") or m.get("data_outcomes"):
+        data = m.get("data_outcomes")
+        out.print(
+            f"outcomes: policy {m['outcomes']} ({m['entropy_bits']:.2f} bits)"
+            + (f"; data {data} ({m['data_entropy_bits']:.2f} bits)" if data is not None else ""),
+            highlight=False,
+        )
     out.print(
         f"latency per step: p50 {m['latency_ms_p50']:.2f} ms, p99 {m['latency_ms_p99']:.2f} ms; "
-        f"wall {m['wall_s']:.1f} s",
+        f"wall {m['wall_s']:.1f} s (policy {m['policy_s']:.1f} s, environments {m['env_s']:.1f} s)",
         highlight=False,
     )

@@ -13,7 +13,11 @@ HELP = """Roll a policy out and save each episode's trajectory as an episode sto
 The store holds the observations, the actions applied, the environment state and the
 reward of every step, with the seed of each episode as metadata.
 
-Example: vqbet rollout --policy zoo:pusht --env pusht --episodes 1 --out rollouts.zarr"""
+With --video, the episodes are also rendered one after another into an .mp4 (needs the
+`video` extra) or a .gif, each frame marked with the step, the score and the codes the
+policy chose.
+
+Example: vqbet rollout --policy zoo:pusht --episodes 2 --out rollouts.zarr --video pusht.gif"""
 
 
 # The per-episode results printed after a rollout, where the environment reports them.
@@ -29,34 +33,82 @@ def rollout(
     policy: str = typer.Option(None, "--policy", help="A policy folder or zoo:NAME."),
     env: str = typer.Option(None, "--env", help="Environment (default: the policy's)."),
     episodes: int = typer.Option(1, "--episodes", help="Number of episodes."),
-    dest: Path = typer.Option(..., "--out", help="Episode store to write (.zarr)."),
+    dest: Path = typer.Option(None, "--out", help="Episode store to write (.zarr)."),
     seed: int = typer.Option(100000, "--seed", help="First environment seed."),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, mps or auto."),
     temperature: float = typer.Option(None, "--temperature", help="Code sampling temperature."),
     chunk_mode: str = typer.Option(None, "--chunk-mode", help="average or receding."),
     sample_seed: int = typer.Option(None, "--sample-seed", help="Seed of the policy's sampling."),
-    video: Path = typer.Option(None, "--video", help="Write a video (not available yet)."),
+    video: Path = typer.Option(
+        None,
+        "--video",
+        help="Also write the episodes as a video (.mp4 or .gif) with step, score and codes.",
+    ),
+    size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
-    import numpy as np
-
-    from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
+    from vqbet_cli.artifacts import ensure_writable_target
     from vqbet_cli.cli.evaluate import open_policy, sampling_options
-    from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
-    from vqbet_cli.errors import NotAvailableError
+    from vqbet_cli.errors import UsageError
     from vqbet_cli.evaluate.rollouts import run_episodes
 
+    if dest is None and video is None:
+        raise UsageError("pass --out (an episode store), --video, or both")
+    if dest is not None:
+        ensure_writable_target(dest, force)
     if video is not None:
-        raise NotAvailableError("--video is not available in this version yet")
-    ensure_writable_target(dest, force)
+        check_video_target(video, force)
+        if size < 16:
+            raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed)
     loaded, env, _ = open_policy(run, policy, device, sampling, env)
     seeds = list(range(seed, seed + episodes))
     with progress_bar("rolling out", total=episodes) as bar:
         results = run_episodes(
-            loaded, env, seeds, record=True, progress=lambda done, total: bar.update(done, total)
+            loaded,
+            env,
+            seeds,
+            record=True,
+            render_size=size if video is not None else None,
+            progress=lambda done, total: bar.update(done, total),
         )
+    if dest is not None:
+        _write_store(dest, force, env, loaded.info.get("path"), results)
+    if video is not None:
+        from vqbet_cli.evaluate.video import episode_frames, write_video
+
+        fps = get_spec(env).fps or 10.0
+        write_video(episode_frames(results, get_spec(env).score), video, fps)
+    for episode in results:
+        shown = {k: v for k, v in episode.summary().items() if k in SHOWN_INFO}
+        details = ", ".join(
+            f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()
+        )
+        out.print(f"seed {episode.seed}: {episode.steps} steps, {details}", highlight=False)
+    for written in (dest, video):
+        if written is not None:
+            out.print(f"wrote {written}", highlight=False)
+
+
+def check_video_target(path: Path, force: bool) -> None:
+    """Refuse an unknown video format, or an existing file without --force, before rolling out."""
+    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.evaluate.video import SUFFIXES
+
+    if path.suffix.lower() not in SUFFIXES:
+        raise UsageError(f"{path}: videos are {', '.join(SUFFIXES)}")
+    ensure_writable_target(path, force)
+
+
+def _write_store(dest: Path, force: bool, env: str, policy: str | None, results: list) -> None:
+    import numpy as np
+
+    from vqbet_cli.artifacts import atomic_directory
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.registry import get_spec
+
     with (
         atomic_directory(dest, force=force) as tmp,
         EpisodeStore.create(
@@ -65,7 +117,7 @@ def rollout(
             fps=get_spec(env).fps,
             obs_keys=["obs"],
             action_keys=["action"],
-            attrs={"source": {"format": "rollout", "policy": loaded.info.get("path")}},
+            attrs={"source": {"format": "rollout", "policy": policy}},
         ) as store,
     ):
         for episode in results:
@@ -80,10 +132,3 @@ def rollout(
             if "mode" in episode.final_info:
                 meta["mode"] = np.int64(episode.final_info["mode"])
             store.append_episode(data, meta=meta)
-    for episode in results:
-        shown = {k: v for k, v in episode.summary().items() if k in SHOWN_INFO}
-        details = ", ".join(
-            f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items()
-        )
-        out.print(f"seed {episode.seed}: {episode.steps} steps, {details}", highlight=False)
-    out.print(f"wrote {dest}", highlight=False)

@@ -16,6 +16,11 @@ HELP = """Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt)
 the run recorded. Checkpoints are written every `checkpoint_every` steps; --resume
 continues from the last one and gives the same result as an uninterrupted run.
 
+--eval-every N runs the policy in closed loop in the data's environment every N steps (and
+at the last), from seeds --eval-seed .. +--eval-episodes; each result is a line of
+policy/evals.jsonl, and the best by the environment's main metric is kept in policy/best/
+(`load_policy(run, checkpoint="best")`, `vqbet zoo add RUN --checkpoint best`).
+
 Example: vqbet train --stage all --data pusht.zarr --run runs/pusht --steps 20000"""
 
 
@@ -34,6 +39,15 @@ def train(
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint."),
     seed: int = typer.Option(None, "--seed", help="Random seed."),
+    eval_every: int = typer.Option(
+        None, "--eval-every", help="Evaluate the policy every N steps and keep the best (0: off)."
+    ),
+    eval_episodes: int = typer.Option(
+        None, "--eval-episodes", help="Episodes per evaluation (default 20)."
+    ),
+    eval_seed: int = typer.Option(
+        None, "--eval-seed", help="First environment seed of the evaluations (default 200000)."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
     from vqbet_cli.errors import NotAvailableError, UsageError
@@ -52,7 +66,14 @@ def train(
         device=device,
         resume=resume,
         force=force,
-        train={"steps": steps, "batch_size": batch_size, "seed": seed},
+        train={
+            "steps": steps,
+            "batch_size": batch_size,
+            "seed": seed,
+            "eval_every": eval_every,
+            "eval_episodes": eval_episodes,
+            "eval_seed": eval_seed,
+        },
     )
 
 
@@ -78,6 +99,8 @@ def run_stages(
         err.print(f"new run: {run}", highlight=False)
     run = resolve_run(run, must_exist=stage == "gpt")
     cfg = build_config(run, data, config, overrides)
+    if stage in ("gpt", "all") and cfg.train.eval_every:
+        _check_eval_env(cfg.data)
     if not resume:
         if stage in ("vq", "all"):
             ensure_writable_target(run / TOKENIZER / "manifest.json", force)
@@ -99,8 +122,23 @@ def run_stages(
             f"{metrics['final'].get('loss', float('nan')):.4f}",
             highlight=False,
         )
+        if "evals" in metrics:
+            evals = metrics["evals"]
+            out.print(
+                f"best policy: step {evals['best_step']}, {evals['metric']} "
+                f"{evals['best_value']:.3f} ({run / POLICY / 'best'})",
+                highlight=False,
+            )
     out.print(f"wrote {run}", highlight=False)
     (run / "last_train.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def _check_eval_env(data: str) -> None:
+    # Refused before any stage trains, not when the first evaluation comes.
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.train.evaluation import evaluation_env
+
+    evaluation_env(EpisodeStore.open(data).env)
 
 
 def _print_tokenizer(metrics: dict[str, Any]) -> None:

@@ -79,10 +79,13 @@ def add(
     command: list[str] = typer.Option([], "--command", help="A command that made it (repeat)."),
     evals: list[Path] = typer.Option([], "--eval", help="An eval metrics.json (repeat)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing zoo folder."),
-    checkpoint: int = typer.Option(
-        None, "--checkpoint", help="Ship the policy of this training step, not the last."
+    checkpoint: str = typer.Option(
+        None,
+        "--checkpoint",
+        help="Ship the policy of this training step, or `best` (the best evaluated), not the last.",
     ),
 ) -> None:
+    from vqbet_cli.train.stages import parse_checkpoint
     from vqbet_cli.zoo_export import export_run
 
     export_run(
@@ -93,7 +96,7 @@ def add(
         commands=command,
         evals=evals,
         force=force,
-        checkpoint=checkpoint,
+        checkpoint=parse_checkpoint(checkpoint),
     )
     out.print(f"wrote {dest}", highlight=False)
 

@@ -186,6 +186,7 @@ class PushTEnv(gym.Env):
         self.action_space = gym.spaces.Box(0.0, float(WORLD_SIZE), shape=(2,), dtype=np.float32)
         self.sim = PushTSim()
         self._steps = 0
+        self._start_angle = 0.0
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -198,6 +199,7 @@ class PushTEnv(gym.Env):
         self.sim = PushTSim()
         self.sim.set_state(state)
         self._steps = 0
+        self._start_angle = float(self.sim.block.angle)
         return self._observation(), self._info()
 
     def step(self, action: Sequence[float]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -224,6 +226,8 @@ class PushTEnv(gym.Env):
             "block_pose": pose,
             "agent_pos": self.sim.agent_pos,
             "n_contacts": self.sim.n_contacts,
+            # pymunk's angle is not wrapped, so this is the net turn since reset (rad).
+            "block_rotation": float(self.sim.block.angle) - self._start_angle,
         }
 
     def get_state(self) -> np.ndarray:

@@ -22,6 +22,14 @@ class EnvSpec:
     expert: str | None = None
     # "module:function" turning finished evaluation episodes into the env's own metrics.
     metrics: str | None = None
+    # "module:function" labelling a finished rollout from its last info (see evaluate/outcomes).
+    outcome: str | None = None
+    # "module:function" labelling a stored episode `(arrays, meta)` the same way.
+    data_outcome: str | None = None
+    # The key of `vqbet eval`'s metrics that ranks checkpoints (higher is better).
+    main_metric: str = "success_rate"
+    # The last info's key that scores one episode, for the score histogram of `vqbet eval`.
+    score: str = "is_success"
 
     def load(self) -> Callable[..., Any]:
         return resolve_target(self.entry_point)
@@ -44,6 +52,10 @@ ENVS: dict[str, EnvSpec] = {
             ),
             replay="vqbet_cli.envs.replay:replay_pusht",
             metrics="vqbet_cli.evaluate.metrics:pusht_metrics",
+            outcome="vqbet_cli.evaluate.outcomes:pusht_outcome",
+            data_outcome="vqbet_cli.evaluate.outcomes:pusht_data_outcome",
+            main_metric="final_coverage",
+            score="coverage",
         ),
         EnvSpec(
             name="blockpush",
@@ -54,6 +66,10 @@ ENVS: dict[str, EnvSpec] = {
             ),
             expert="vqbet_cli.envs.blockpush_oracle:make_expert",
             metrics="vqbet_cli.evaluate.metrics:blockpush_metrics",
+            outcome="vqbet_cli.evaluate.outcomes:blockpush_outcome",
+            data_outcome="vqbet_cli.evaluate.outcomes:blockpush_data_outcome",
+            main_metric="p2",
+            score="n_placed",
         ),
     )
 }

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.envs.registry import make_env
+from vqbet_cli.errors import UsageError
+from vqbet_cli.evaluate.envgroup import EnvGroup, scalar_info
 from vqbet_cli.evaluate.stats import latency_summary, proportion_interval
 from vqbet_cli.models.policy import Policy
 
@@ -31,9 +33,12 @@ class Episode:
     actions: list[np.ndarray] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)  # with render: reset's, then each step's
+    codes: list[np.ndarray] = field(default_factory=list)  # with record: each action's codes
+    scores: list[float] = field(default_factory=list)  # with record: each step's env score
 
     def record_info(self, info: dict[str, Any]) -> None:
-        self.final_info = _scalars(info)
+        self.final_info = scalar_info(info)
         for key, value in self.final_info.items():
             if isinstance(value, float):
                 self.peak[key] = max(self.peak.get(key, value), value)
@@ -44,22 +49,12 @@ class Episode:
         return {"seed": self.seed, "steps": self.steps, "success": self.success, **self.final_info}
 
 
-def _scalars(info: dict[str, Any]) -> dict[str, Any]:
-    """The JSON-able part of an info dict: numbers, booleans and lists of ints."""
-    kept: dict[str, Any] = {}
-    for key, value in info.items():
-        if isinstance(value, (bool, np.bool_)):
-            kept[key] = bool(value)
-        elif isinstance(value, (int, np.integer)):
-            kept[key] = int(value)
-        elif isinstance(value, (float, np.floating)):
-            kept[key] = float(value)
-        elif isinstance(value, (list, tuple)) and all(
-            isinstance(v, (list, tuple)) and all(isinstance(x, (int, np.integer)) for x in v)
-            for v in value
-        ):
-            kept[key] = [[int(x) for x in v] for v in value]
-    return kept
+@dataclass
+class Timing:
+    """Where an evaluation's time went (seconds): in the policy, and stepping environments."""
+
+    policy_s: float = 0.0
+    env_s: float = 0.0
 
 
 def run_episodes(
@@ -68,39 +63,89 @@ def run_episodes(
     seeds: list[int],
     *,
     record: bool = False,
+    render_size: int | None = None,
     batch_size: int = 50,
+    workers: int = 1,
     progress: Progress | None = None,
+    timing: Timing | None = None,
 ) -> list[Episode]:
-    """One episode per seed, `batch_size` environments at a time."""
+    """One episode per seed, `batch_size` environments at a time over `workers` processes;
+    with `render_size`, each episode keeps its frames.
+
+    Each episode's sampling stream is keyed by its seed, so the episodes' results do not
+    depend on `batch_size` or `workers`: batch_size 1 is plain sequential evaluation."""
+    if batch_size < 1 or workers < 1:
+        raise UsageError("batch size and workers must be >= 1")
+    timing = timing if timing is not None else Timing()
     results: list[Episode] = []
     for begin in range(0, len(seeds), batch_size):
-        results += _run_batch(policy, env_name, seeds[begin : begin + batch_size], record)
-        if progress:
-            progress(len(results), len(seeds))
+        batch = seeds[begin : begin + batch_size]
+
+        def report(done_in_batch: int, before: int = len(results)) -> None:
+            if progress:
+                progress(before + done_in_batch, len(seeds))
+
+        results += _run_batch(policy, env_name, batch, record, render_size, workers, timing, report)
     return results
 
 
-def _run_batch(policy: Policy, env_name: str, seeds: list[int], record: bool) -> list[Episode]:
-    envs = [make_env(env_name) for _ in seeds]
+def _run_batch(
+    policy: Policy,
+    env_name: str,
+    seeds: list[int],
+    record: bool,
+    render_size: int | None,
+    workers: int,
+    timing: Timing,
+    report: Callable[[int], None],
+) -> list[Episode]:
+    from vqbet_cli.envs.registry import get_spec
+
+    score_key = get_spec(env_name).score
     episodes = [Episode(seed) for seed in seeds]
-    obs = np.stack([env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)])
-    active = np.ones(len(envs), dtype=bool)
-    policy.reset(len(envs))
-    while active.any():
-        actions = policy.act_batch(obs)
-        for i in np.flatnonzero(active):
-            episode, env = episodes[i], envs[i]
-            if record:
-                episode.obs.append(obs[i].copy())
-                episode.actions.append(actions[i].copy())
-                if hasattr(env, "get_state"):
-                    episode.states.append(env.get_state())
-            obs[i], reward, terminated, truncated, info = env.step(actions[i])
-            episode.steps += 1
-            episode.rewards.append(float(reward))
-            episode.record_info(info)
-            if terminated or truncated:
-                active[i] = False
+    with EnvGroup(env_name, len(seeds), workers=workers, render_size=render_size) as envs:
+        start = time.perf_counter()
+        obs, frames = envs.reset(seeds)
+        timing.env_s += time.perf_counter() - start
+        for episode, frame in zip(episodes, frames, strict=True):
+            if frame is not None:
+                episode.frames.append(frame)
+        policy.reset(len(seeds), keys=seeds)
+        active = list(range(len(seeds)))  # rows of `episodes` still running, in policy order
+        while active:
+            start = time.perf_counter()
+            actions = policy.act_batch(obs)
+            codes = policy.last_codes
+            timing.policy_s += time.perf_counter() - start
+            start = time.perf_counter()
+            steps = envs.step(active, actions, record=record)
+            timing.env_s += time.perf_counter() - start
+            keep: list[int] = []
+            for k, (row, result) in enumerate(zip(active, steps, strict=True)):
+                episode = episodes[row]
+                if record:
+                    episode.obs.append(obs[k].copy())
+                    episode.actions.append(actions[k].copy())
+                    if codes is not None:
+                        episode.codes.append(codes[k].copy())
+                    if result.state is not None:
+                        episode.states.append(result.state)
+                    episode.scores.append(float(result.info.get(score_key, 0.0)))
+                if result.frame is not None:
+                    episode.frames.append(result.frame)
+                episode.steps += 1
+                episode.rewards.append(result.reward)
+                episode.record_info(result.info)
+                obs[k] = result.obs
+                if not (result.terminated or result.truncated):
+                    keep.append(k)
+            if len(keep) < len(active):
+                # Finished episodes drop out of the batch, in the envs and in the policy.
+                active = [active[k] for k in keep]
+                obs = obs[keep]
+                report(len(seeds) - len(active))
+                if active:
+                    policy.keep_rows(keep)
     return episodes
 
 
@@ -125,9 +170,27 @@ def measure_latency(
     return latency_summary(times)
 
 
-def summarise(env_name: str, seeds: list[int], episodes: list[Episode]) -> dict[str, Any]:
-    """The evaluation's metrics, JSON-ready: the common ones, then the environment's own."""
+def episode_outcomes(env_name: str, episodes: list[Episode]) -> list[str | None]:
+    """Each episode's outcome label (None: not completed, or the env labels none)."""
     from vqbet_cli.envs.registry import get_spec, resolve_target
+
+    spec = get_spec(env_name)
+    if spec.outcome is None:
+        return [None] * len(episodes)
+    label_of = resolve_target(spec.outcome)
+    return [label_of(e.final_info) for e in episodes]
+
+
+def summarise(
+    env_name: str,
+    seeds: list[int],
+    episodes: list[Episode],
+    data_labels: list[str | None] | None = None,
+) -> dict[str, Any]:
+    """The evaluation's metrics, JSON-ready: the common ones, the outcome distribution (and
+    the data's, when its labels are given), then the environment's own."""
+    from vqbet_cli.envs.registry import get_spec, resolve_target
+    from vqbet_cli.evaluate.outcomes import outcome_summary
 
     metrics: dict[str, Any] = {
         "env": env_name,
@@ -136,6 +199,13 @@ def summarise(env_name: str, seeds: list[int], episodes: list[Episode]) -> dict[
         "success_rate": proportion_interval(sum(e.success for e in episodes), len(episodes)),
         "mean_steps": float(np.mean([e.steps for e in episodes])) if episodes else 0.0,
     }
+    outcomes = outcome_summary(episode_outcomes(env_name, episodes))
+    metrics["outcomes"] = outcomes["counts"]
+    metrics["entropy_bits"] = outcomes["entropy_bits"]
+    if data_labels is not None:
+        data = outcome_summary(data_labels)
+        metrics["data_outcomes"] = data["counts"]
+        metrics["data_entropy_bits"] = data["entropy_bits"]
     spec = get_spec(env_name)
     if spec.metrics is not None:
         metrics.update(resolve_target(spec.metrics)(episodes))

@@ -49,30 +49,43 @@ class CodeHeads(nn.Module):
         for layer, head in enumerate(self.heads):
             inp = features
             if self.autoregressive and layer:
-                inp = torch.cat([features, self._onehot(codes[:, :layer])], dim=-1)  # type: ignore[index]
+                inp = torch.cat([features, self._onehot(codes[:, :layer], features)], dim=-1)  # type: ignore[index]
             out.append(head(inp))
         return out
 
     def sample(
-        self, features: torch.Tensor, temperature: float, generator: torch.Generator | None
+        self,
+        features: torch.Tensor,
+        temperature: float,
+        generator: torch.Generator | None = None,
+        uniforms: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Codes (N, N_q): multinomial at `temperature`, or argmax when it is 0."""
+        """Codes (N, N_q): drawn at `temperature`, or argmax when it is 0.
+
+        With `uniforms` (N, N_q) in [0, 1), row n's code of layer l is the inverse CDF of its
+        distribution at uniforms[n, l]: each row's draw then depends on that row alone, not on
+        which other rows share the batch. Otherwise `generator` feeds torch.multinomial.
+        """
         codes: list[torch.Tensor] = []
         for layer, head in enumerate(self.heads):
             inp = features
             if self.autoregressive and layer:
-                inp = torch.cat([features, self._onehot(torch.stack(codes, 1))], dim=-1)
+                inp = torch.cat([features, self._onehot(torch.stack(codes, 1), features)], dim=-1)
             logits = head(inp)
             if temperature <= 0:
                 code = logits.argmax(dim=-1)
             else:
                 probs = F.softmax(logits / temperature, dim=-1)
-                code = torch.multinomial(probs, 1, generator=generator).squeeze(1)
+                if uniforms is not None:
+                    below = probs.cumsum(-1) <= uniforms[:, layer, None].to(probs.dtype)
+                    code = below.sum(-1).clamp(max=self.codebook_size - 1)
+                else:
+                    code = torch.multinomial(probs, 1, generator=generator).squeeze(1)
             codes.append(code)
         return torch.stack(codes, dim=1)
 
-    def _onehot(self, codes: torch.Tensor) -> torch.Tensor:
-        return F.one_hot(codes, self.codebook_size).flatten(1).to(torch.get_default_dtype())
+    def _onehot(self, codes: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        return F.one_hot(codes, self.codebook_size).flatten(1).to(like.dtype)
 
 
 class OffsetHead(nn.Module):

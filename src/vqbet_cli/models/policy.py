@@ -9,6 +9,8 @@ all use this object.
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,8 +40,19 @@ class SamplingConfig:
             raise UsageError(f"action horizon must be between 1 and the chunk length {chunk}")
 
 
+# Inference runs in float64: a row's result then does not depend, to float32 precision, on
+# how many other rows share its batch (float32 matmuls round differently per batch shape),
+# so batched and one-at-a-time evaluation give the same actions.
+INFERENCE_DTYPE = torch.float64
+
+
 class Policy:
-    """A trained VQ-BeT policy for one or many environments at once."""
+    """A trained VQ-BeT policy for one or many environments at once.
+
+    Each environment row samples its codes from its own generator, seeded by the sampling
+    seed and the row's key (its episode seed in evaluations), so an episode's actions do
+    not depend on the other episodes run beside it.
+    """
 
     def __init__(
         self,
@@ -50,13 +63,14 @@ class Policy:
     ) -> None:
         from vqbet_cli.train.stages import resolve_device
 
-        self.model = model.eval()
-        self.info = info
         self.device = resolve_device(device)
-        self.model.to(self.device)
-        self.model.tokenizer.to(self.device)
+        # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
+        self.model = copy.deepcopy(model).eval().to(self.device, INFERENCE_DTYPE)
+        self.model.tokenizer.to(self.device, INFERENCE_DTYPE)
+        self.info = info
         self.sampling = sampling or SamplingConfig()
         self.chunk = model.tokenizer.cfg.chunk
+        self.n_layers = model.tokenizer.cfg.layers
         self.sampling.validate(self.chunk)
         self.obs_window = model.cfg.obs_window
         self.obs_dim, self.action_dim = model.obs_dim, model.tokenizer.action_dim
@@ -67,23 +81,57 @@ class Policy:
     def env(self) -> str | None:
         return self.info.get("env")
 
-    def reset(self, batch_size: int = 1) -> None:
-        """Forget the history; the next observation starts an episode for each of B envs."""
+    def reset(self, batch_size: int = 1, keys: Sequence[int] | None = None) -> None:
+        """Forget the history; the next observation starts an episode for each of B envs.
+
+        `keys`: one integer per row naming its sampling stream (default 0 .. B-1)."""
+        keys = list(range(batch_size)) if keys is None else [int(k) for k in keys]
+        if len(keys) != batch_size:
+            raise UsageError(f"reset got {len(keys)} keys for {batch_size} rows")
         self.batch_size = batch_size
-        self.generator = torch.Generator(device=self.device).manual_seed(self.sampling.seed)
+        self._rngs = [np.random.default_rng([self.sampling.seed, key]) for key in keys]
         # Preallocated buffers: history (B, h, O), recent chunks (B, n, n, A), queue (B, n, A).
-        self._history = torch.zeros(batch_size, self.obs_window, self.obs_dim, device=self.device)
+        shape = (batch_size, self.obs_window, self.obs_dim)
+        self._history = torch.zeros(shape, device=self.device, dtype=INFERENCE_DTYPE)
         self._chunks = torch.zeros(
-            batch_size, self.chunk, self.chunk, self.action_dim, device=self.device
+            batch_size,
+            self.chunk,
+            self.chunk,
+            self.action_dim,
+            device=self.device,
+            dtype=INFERENCE_DTYPE,
         )
         self._filled = torch.zeros(batch_size, dtype=torch.long, device=self.device)
         self._queue_left = 0
         self._step = 0
 
+    def keep_rows(self, rows: Sequence[int] | np.ndarray) -> None:
+        """Continue with only these rows (in this order): finished episodes drop out."""
+        index = torch.as_tensor(np.asarray(rows, dtype=np.int64), device=self.device)
+        self._history = self._history[index]
+        self._chunks = self._chunks[index]
+        self._filled = self._filled[index]
+        self._rngs = [self._rngs[int(i)] for i in np.asarray(rows)]
+        if self.last_codes is not None:
+            self.last_codes = self.last_codes[np.asarray(rows, dtype=np.int64)]
+        self.batch_size = len(self._rngs)
+
+    def _predict(self) -> torch.Tensor:
+        uniforms = None
+        if self.sampling.temperature > 0:
+            draws = np.stack([rng.random(self.n_layers) for rng in self._rngs])
+            uniforms = torch.as_tensor(draws, device=self.device)
+        chunks, codes = self.model.predict(
+            self._history, self.sampling.temperature, uniforms=uniforms
+        )
+        self.last_codes = codes.cpu().numpy()
+        return chunks
+
     @torch.inference_mode()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions (B, A) for one observation of each environment (B, O)."""
         obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+        obs_t = obs_t.to(INFERENCE_DTYPE)
         if obs_t.shape != (self.batch_size, self.obs_dim):
             raise UsageError(
                 f"expected observations of shape ({self.batch_size}, {self.obs_dim}),"
@@ -92,8 +140,7 @@ class Policy:
         self._push_history(obs_t)
         if self.sampling.chunk_mode == "receding":
             return self._act_receding()
-        chunks, codes = self.model.predict(self._history, self.sampling.temperature, self.generator)
-        self.last_codes = codes.cpu().numpy()
+        chunks = self._predict()
         # Row k of the ring holds the chunk predicted k steps ago; its entry k is for now.
         self._chunks = torch.roll(self._chunks, 1, dims=1)
         self._chunks[:, 0] = chunks
@@ -103,21 +150,17 @@ class Policy:
         valid = (k[None, :] < self._filled[:, None]).to(now.dtype)[..., None]
         action = (now * valid).sum(1) / valid.sum(1)
         self._step += 1
-        return action.cpu().numpy()
+        return action.to(torch.float32).cpu().numpy()
 
     def _act_receding(self) -> np.ndarray:
         horizon = self.sampling.action_horizon or self.chunk
         if self._queue_left == 0:
-            chunks, codes = self.model.predict(
-                self._history, self.sampling.temperature, self.generator
-            )
-            self.last_codes = codes.cpu().numpy()
-            self._chunks[:, 0] = chunks
+            self._chunks[:, 0] = self._predict()
             self._queue_left = horizon
         action = self._chunks[:, 0, horizon - self._queue_left]
         self._queue_left -= 1
         self._step += 1
-        return action.cpu().numpy()
+        return action.to(torch.float32).cpu().numpy()
 
     def _push_history(self, obs: torch.Tensor) -> None:
         if self._step == 0:
@@ -181,18 +224,29 @@ def load_policy(
     path_or_zoo_name: str | Path,
     device: str = "cpu",
     sampling: SamplingConfig | None = None,
-    checkpoint: int | None = None,
+    checkpoint: int | str | None = None,
 ) -> Policy:
     """Load a trained policy (and its tokenizer), checking every file against its manifest.
 
     Without `sampling`: the folder's recommended sampling (sampling.yaml), else the defaults.
-    `checkpoint`: the policy as saved at that training step of a run directory instead.
+    `checkpoint`: the policy as saved at that training step of a run directory instead, or
+    "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
     """
     from vqbet_cli.train.runs import POLICY, TOKENIZER
-    from vqbet_cli.train.stages import load_checkpoint_model, load_policy_model, load_tokenizer
+    from vqbet_cli.train.stages import (
+        load_best_model,
+        load_checkpoint_model,
+        load_policy_model,
+        load_tokenizer,
+        parse_checkpoint,
+    )
 
     root = resolve_policy_path(path_or_zoo_name)
     sampling = sampling or default_sampling(root)
+    checkpoint = parse_checkpoint(checkpoint)
+    if checkpoint == "best":
+        model, info = load_best_model(root)
+        return Policy(model, {**info, "path": f"{root}@best"}, sampling, device)
     if checkpoint is not None:
         model, info = load_checkpoint_model(root, checkpoint)
         return Policy(model, {**info, "path": f"{root}@step{checkpoint}"}, sampling, device)

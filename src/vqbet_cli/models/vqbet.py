@@ -90,12 +90,16 @@ class VQBeT(nn.Module):
 
     @torch.no_grad()
     def predict(
-        self, obs: torch.Tensor, temperature: float = 1.0, generator: torch.Generator | None = None
+        self,
+        obs: torch.Tensor,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        uniforms: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Action chunks (B, n, A) in environment units and their codes (B, N_q), from the
-        last position of observation windows (B, h, O)."""
+        last position of observation windows (B, h, O); see CodeHeads.sample for `uniforms`."""
         feats = self.features(obs)[:, -1]
-        codes = self.code_heads.sample(feats, temperature, generator)
+        codes = self.code_heads.sample(feats, temperature, generator, uniforms)
         flat = self.tokenizer.decode(codes)
         if self.offset_head is not None:
             flat = flat + self.offset_head(feats, codes)

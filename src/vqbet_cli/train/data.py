@@ -37,7 +37,7 @@ class Demonstrations:
         return int(self.actions.shape[1])
 
 
-def _role_key(store: EpisodeStore, role: str, fallback: str) -> str:
+def role_key(store: EpisodeStore, role: str, fallback: str) -> str:
     keys = store.role(role)
     if len(keys) > 1:
         raise DataError(f"{store.path}: several {role} keys {keys}; this version takes one")
@@ -51,7 +51,7 @@ def _role_key(store: EpisodeStore, role: str, fallback: str) -> str:
 def load_demonstrations(path: Path | str) -> Demonstrations:
     """Read a store's observation and action keys, refusing non-finite values."""
     store = EpisodeStore.open(path)
-    obs_key, action_key = _role_key(store, "obs", "obs"), _role_key(store, "action", "action")
+    obs_key, action_key = role_key(store, "obs", "obs"), role_key(store, "action", "action")
     arrays = {}
     for key in (obs_key, action_key):
         value = store.read(key).astype(np.float32)

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import torch
 
@@ -16,6 +17,20 @@ from vqbet_cli.train.checkpoint import KEEP, latest_checkpoint, load_checkpoint,
 from vqbet_cli.train.data import BatchSampler
 
 StepFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, float]]]
+
+
+class LoopHook(Protocol):
+    """Work the loop runs between optimisation steps (the periodic evaluation).
+
+    A hook must leave the model's weights, its train/eval mode and the global RNG as it
+    found them, so that training goes on as it would have without it.
+    """
+
+    def start(self, step: int) -> None:
+        """Called once, with the step training begins from: 0, or the resumed checkpoint's."""
+
+    def after_step(self, step: int) -> None:
+        """Called after each step, once that step's log line and checkpoint are written."""
 
 
 @dataclass
@@ -34,7 +49,8 @@ def cosine_lr(base: float, step: int, total: int, warmup: int) -> float:
     return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
 
 
-def _trim_log(log_path: Path, step: int) -> None:
+def trim_log(log_path: Path, step: int) -> None:
+    """Drop the lines of a JSONL log whose "step" is after `step`."""
     # A resumed run rewrites the steps after its checkpoint; drop their old lines.
     if not log_path.exists():
         return
@@ -63,6 +79,7 @@ def train_loop(
     resume: bool,
     description: str,
     keep_checkpoints: int = KEEP,
+    hook: LoopHook | None = None,
 ) -> LoopResult:
     """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates."""
     from rich.progress import (
@@ -80,7 +97,7 @@ def train_loop(
         start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer)
         sampler.load_state(sampler_state)
         elapsed = float(extra.get("elapsed_s", 0.0))
-        _trim_log(log_path, start_step)
+        trim_log(log_path, start_step)
     elif log_path.exists():
         log_path.unlink()
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -115,6 +132,8 @@ def train_loop(
     ):
         task = bar.add_task(description, total=steps, completed=step, info="")
         try:
+            if hook is not None:
+                hook.start(step)
             while step < steps:
                 for group in optimizer.param_groups:
                     group["lr"] = cosine_lr(lr, step, steps, warmup)
@@ -148,6 +167,8 @@ def train_loop(
                 )
                 if step % checkpoint_every == 0 or step == steps:
                     checkpoint()
+                if hook is not None:
+                    hook.after_step(step)
         except KeyboardInterrupt:
             checkpoint()
             raise

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from vqbet_cli.artifacts import (
+    atomic_directory,
     atomic_write_text,
     load_tensors,
     read_manifest,
@@ -43,6 +44,9 @@ from vqbet_cli.train.data import (
 )
 from vqbet_cli.train.loop import LoopResult, train_loop
 from vqbet_cli.train.runs import POLICY, TOKENIZER, load_run_config, update_run_manifest
+
+# policy/best/: the best policy `train --eval-every` evaluated; `load_policy(checkpoint="best")`.
+BEST = "best"
 
 
 def resolve_device(name: str) -> torch.device:
@@ -251,6 +255,11 @@ def train_policy(
             f"{cfg.data}: actions have {demos.action_dim} dimensions, the run's "
             f"tokenizer was trained on {tok.action_dim}"
         )
+    from vqbet_cli.models.policy import default_sampling
+    from vqbet_cli.train.evaluation import PeriodicEvaluation, evaluation_env
+
+    if tcfg.eval_every:
+        evaluation_env(demos.env)  # refused now rather than at the first evaluation
     train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
     windows = step_windows(demos.episode_ends, train_eps)
     obs_idx, act_idx = policy_indices(demos.episode_ends, windows, pcfg.obs_window, tok.cfg.chunk)
@@ -273,6 +282,20 @@ def train_policy(
         idx = idx.to(dev)
         return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
 
+    def save_best(best: VQBeT, at_step: int, record: dict[str, Any]) -> None:
+        write_step_policy(
+            run, at_step, out / BEST, best, demos, tok_manifest["content_hash"], cfg, record
+        )
+
+    evaluation = PeriodicEvaluation(
+        run,
+        model,
+        env=demos.env,
+        train=tcfg,
+        sampling=default_sampling(Path(run)),
+        device=str(dev),
+        save_best=save_best,
+    )
     result = train_loop(
         model=model,
         optimizer=optimizer,
@@ -289,14 +312,17 @@ def train_policy(
         log_every=tcfg.log_every,
         resume=resume,
         description="policy",
+        hook=evaluation,
     )
     model.cpu()
     tok.cpu()
-    metrics = {
+    metrics: dict[str, Any] = {
         "training": _loop_summary(result),
         "final": result.last_metrics,
         "params": sum(p.numel() for p in model.parameters()),
     }
+    if (evals := evaluation.summary()) is not None:
+        metrics["evals"] = evals
     save_policy(out, model, metrics, demos, tok_manifest["content_hash"], cfg)
     update_run_manifest(run, policy_hash=read_manifest(out, "policy")["content_hash"])
     return metrics
@@ -323,7 +349,9 @@ def save_policy(
     demos: Demonstrations,
     tokenizer_hash: str,
     cfg: RunConfig,
+    extra: dict[str, Any] | None = None,
 ) -> None:
+    """Write a policy artefact in `folder`; `extra` adds fields to its manifest."""
     folder.mkdir(parents=True, exist_ok=True)
     save_tensors(folder / "weights.safetensors", model.state_dict())
     atomic_write_text(
@@ -346,6 +374,7 @@ def save_policy(
             "tokenizer_hash": tokenizer_hash,
             "data": demos.path,
             "data_fingerprint": demos.fingerprint,
+            **(extra or {}),
         },
     )
 
@@ -392,16 +421,37 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
     return model.eval(), info
 
 
-def save_checkpoint_policy(run: Path, step: int, folder: Path) -> dict[str, Any]:
-    """Write the policy of checkpoint `step` as a policy artefact in `folder`, the same as
-    training would have written had it stopped at that step (its log line as metrics)."""
-    model, _ = load_checkpoint_model(run, step)
-    cfg = load_run_config(run)
-    tok_manifest = read_manifest(Path(run) / TOKENIZER, "tokenizer")
+def parse_checkpoint(value: int | str | None) -> int | str | None:
+    """A checkpoint as users name it: a training step, "best", or None for the last policy."""
+    if value is None or value == BEST:
+        return value
+    try:
+        step = int(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"checkpoint must be a training step or '{BEST}', not '{value}'") from None
+    if step < 1:
+        raise UsageError(f"checkpoint must be a training step (>= 1) or '{BEST}', not {step}")
+    return step
+
+
+def load_best_model(root: Path) -> tuple[VQBeT, dict[str, Any]]:
+    """The best policy periodic evaluation kept (`policy/best/`), with its tokenizer."""
+    folder = Path(root) / POLICY / BEST
+    if not (folder / "manifest.json").exists():
+        raise ArtifactError(
+            f"{root}: has no best policy (no {POLICY}/{BEST}/); train with --eval-every to keep one"
+        )
+    tok, tok_manifest = load_tokenizer(Path(root) / TOKENIZER)
+    model, info = load_policy_model(folder, tok, tok_manifest["content_hash"])
+    return model, {**info, "checkpoint": BEST}
+
+
+def _step_metrics(run: Path, step: int, model: VQBeT, cfg: RunConfig) -> dict[str, Any]:
+    """The metrics.json of a policy whose training stopped at `step` (its log line as final)."""
     log = Path(run) / POLICY / "log.jsonl"
     rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
     at_step = next((r for r in rows if r["step"] == step), {})
-    metrics = {
+    return {
         "training": {
             "steps": step,
             "seconds": at_step.get("elapsed_s"),
@@ -411,7 +461,53 @@ def save_checkpoint_policy(run: Path, step: int, folder: Path) -> dict[str, Any]
         "final": {k: v for k, v in at_step.items() if k not in ("step", "elapsed_s")},
         "params": sum(p.numel() for p in model.parameters()),
     }
-    save_policy(
-        folder, model, metrics, load_demonstrations(cfg.data), tok_manifest["content_hash"], cfg
-    )
+
+
+def write_step_policy(
+    run: Path,
+    step: int,
+    folder: Path,
+    model: VQBeT,
+    demos: Demonstrations,
+    tokenizer_hash: str,
+    cfg: RunConfig,
+    evaluation: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write `model`, as it is at training `step`, as a policy artefact in `folder`, replacing
+    it atomically; `evaluation` (an evals.jsonl record) goes in its metrics and manifest."""
+    metrics = _step_metrics(run, step, model, cfg)
+    extra: dict[str, Any] = {"step": step}
+    if evaluation is not None:
+        metrics["evaluation"] = evaluation
+        extra.update(metric=evaluation["metric"], value=evaluation["value"])
+    with atomic_directory(Path(folder), force=True) as tmp:
+        save_policy(tmp, model, metrics, demos, tokenizer_hash, cfg, extra)
     return metrics
+
+
+def save_checkpoint_policy(run: Path, step: int | str, folder: Path) -> dict[str, Any]:
+    """Write the policy of checkpoint `step` as a policy artefact in `folder`, the same as
+    training would have written had it stopped at that step (its log line as metrics).
+
+    `step` "best": the best evaluated policy (`policy/best/`), copied as it is.
+    """
+    import shutil
+
+    if parse_checkpoint(step) == BEST:
+        source = Path(run) / POLICY / BEST
+        load_best_model(run)  # verified, and refused with a clear message when absent
+        with atomic_directory(Path(folder), force=True) as tmp:
+            shutil.copytree(source, tmp, dirs_exist_ok=True)
+        return json.loads((Path(folder) / "metrics.json").read_text())
+    model, _ = load_checkpoint_model(run, int(step))
+    cfg = load_run_config(run)
+    tok_manifest = read_manifest(Path(run) / TOKENIZER, "tokenizer")
+    return write_step_policy(
+        run,
+        int(step),
+        folder,
+        model,
+        load_demonstrations(cfg.data),
+        tok_manifest["content_hash"],
+        cfg,
+    )

@@ -1,0 +1,345 @@
+"""Evaluation plots: the policy's episodes drawn over the scene, beside the data's, and scores.
+
+Everything is drawn on bare `matplotlib.figure.Figure` objects rendered by the Agg canvas,
+so no GUI backend is ever touched and pyplot's global state stays as the caller left it.
+Images are small on purpose (about 400 px a panel) so they can be committed as docs.
+
+Colours follow outcome labels: sorted labels take a fixed palette in order, and one
+mapping is built per call so a label has the same colour in every image of that call.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vqbet_cli.artifacts import atomic_write_bytes
+from vqbet_cli.errors import NotAvailableError
+
+TRAJECTORIES_PNG = "trajectories.png"
+DATA_VS_POLICY_PNG = "data_vs_policy.png"
+SCORES_PNG = "scores.png"
+
+# Colour-blind-friendly and distinct from the grey used for episodes that did not complete.
+PALETTE = (
+    "#0072b2",  # blue
+    "#d55e00",  # vermillion
+    "#009e73",  # green
+    "#cc79a7",  # pink
+    "#e69f00",  # orange
+    "#56b4e9",  # sky blue
+    "#7a3e9d",  # purple
+    "#8c564b",  # brown
+    "#f0e442",  # yellow
+    "#000000",  # black
+)
+INCOMPLETE_COLOR = "#9a9a9a"
+INCOMPLETE_LABEL = "incomplete"
+
+DPI = 90
+PANEL_INCHES = 4.5
+FONT_SIZE = 8
+
+
+@dataclass
+class Trajectory:
+    """One episode for plotting: its observations and its outcome label."""
+
+    obs: np.ndarray  # (T, O) observations of one episode, in env units
+    outcome: str | None  # the episode's outcome label; None = did not complete
+
+
+def label_colors(labels: Iterable[str | None]) -> dict[str | None, str]:
+    """A colour per label: sorted labels take PALETTE in order (cycling past its end);
+    None (did not complete) is always INCOMPLETE_COLOR."""
+    names = sorted({label for label in labels if label is not None})
+    colors: dict[str | None, str] = {
+        name: PALETTE[i % len(PALETTE)] for i, name in enumerate(names)
+    }
+    colors[None] = INCOMPLETE_COLOR
+    return colors
+
+
+def write_eval_plots(
+    env_name: str,
+    policy: Sequence[Trajectory],
+    data: Sequence[Trajectory] | None,
+    scores: Sequence[float],
+    score_name: str,
+    folder: Path,
+) -> list[Path]:
+    """Write trajectories.png, data_vs_policy.png (when `data` has episodes) and scores.png
+    into `folder`; return their paths in that order."""
+    _require_matplotlib()
+    folder = Path(folder)
+    data = list(data or [])
+    colors = label_colors([t.outcome for t in [*policy, *data]])
+    paths = [folder / TRAJECTORIES_PNG]
+    _save(_trajectories_figure(env_name, policy, colors), paths[-1])
+    if data:
+        paths.append(folder / DATA_VS_POLICY_PNG)
+        _save(_comparison_figure(env_name, data, policy, colors), paths[-1])
+    paths.append(folder / SCORES_PNG)
+    _save(_scores_figure(env_name, scores, score_name), paths[-1])
+    return paths
+
+
+# ----- figures ------------------------------------------------------------------------------
+
+
+def _require_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:
+        raise NotAvailableError("evaluation plots need matplotlib: pip install matplotlib") from exc
+
+
+def _figure(width: float, height: float) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+
+
+def _save(fig: Any, path: Path) -> None:
+    """Render through Agg into memory, then write the file atomically."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def _font_context() -> Any:
+    import matplotlib
+
+    return matplotlib.rc_context({"font.size": FONT_SIZE, "legend.fontsize": FONT_SIZE - 1})
+
+
+def _trajectories_figure(
+    env_name: str, episodes: Sequence[Trajectory], colors: dict[str | None, str]
+) -> Any:
+    with _font_context():
+        fig = _figure(PANEL_INCHES, PANEL_INCHES + 0.5)
+        ax = fig.add_subplot()
+        title = _draw_scene(env_name, ax, episodes, colors)
+        ax.set_title(f"{title}: policy, {len(episodes)} episodes")
+        _legend(fig, colors, _counts(episodes), env_name)
+    return fig
+
+
+def _comparison_figure(
+    env_name: str,
+    data: Sequence[Trajectory],
+    policy: Sequence[Trajectory],
+    colors: dict[str | None, str],
+) -> Any:
+    with _font_context():
+        fig = _figure(2 * PANEL_INCHES - 1.0, PANEL_INCHES)
+        for ax, name, episodes in zip(
+            fig.subplots(1, 2), ("data", "policy"), (data, policy), strict=True
+        ):
+            title = _draw_scene(env_name, ax, episodes, colors)
+            ax.set_title(f"{title}: {name}, {len(episodes)} episodes")
+        _legend(fig, colors, _counts([*data, *policy]), env_name, show_counts=False)
+    return fig
+
+
+def _scores_figure(env_name: str, scores: Sequence[float], score_name: str) -> Any:
+    from matplotlib.ticker import MaxNLocator
+
+    values = np.asarray(list(scores), dtype=np.float64).reshape(-1)
+    values = values[np.isfinite(values)]
+    with _font_context():
+        fig = _figure(PANEL_INCHES, 3.0)
+        ax = fig.add_subplot()
+        if values.size:
+            bins = int(min(30, max(5, math.ceil(math.sqrt(values.size)))))
+            ax.hist(values, bins=bins, color=PALETTE[0], edgecolor="white", linewidth=0.5)
+            mean = float(values.mean())
+            ax.axvline(mean, color=PALETTE[1], linewidth=1.2, label=f"mean {mean:.3g}")
+            ax.legend(loc="best")
+        else:
+            ax.text(0.5, 0.5, "no scores", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(score_name)
+        ax.set_ylabel("episodes")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_title(f"{env_name}: {score_name} over {values.size} episodes")
+    return fig
+
+
+def _counts(episodes: Sequence[Trajectory]) -> dict[str | None, int]:
+    counts: dict[str | None, int] = {}
+    for episode in episodes:
+        counts[episode.outcome] = counts.get(episode.outcome, 0) + 1
+    return counts
+
+
+def _legend(
+    fig: Any,
+    colors: dict[str | None, str],
+    counts: dict[str | None, int],
+    env_name: str,
+    show_counts: bool = True,
+) -> None:
+    """One legend below the panels: the labels present, in colour order, then line styles."""
+    from matplotlib.lines import Line2D
+
+    handles, names = [], []
+    for label in [*sorted(k for k in colors if k is not None), None]:
+        if label not in counts:
+            continue
+        name = INCOMPLETE_LABEL if label is None else label
+        handles.append(Line2D([], [], color=colors[label], linewidth=2))
+        names.append(f"{name} ({counts[label]})" if show_counts else name)
+    if env_name == "blockpush":
+        handles.append(Line2D([], [], color="#444444", linewidth=1.2))
+        names.append("pusher")
+        handles.append(Line2D([], [], color="#444444", linewidth=0.8, linestyle="--"))
+        names.append("blocks")
+    if handles:
+        fig.legend(handles, names, loc="outside lower center", ncols=min(3, len(handles)))
+
+
+def _draw_scene(
+    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
+) -> str:
+    """Draw the episodes over the env's scene on `ax`; return the panel's title stem."""
+    draw = _SCENES.get(env_name, _draw_generic)
+    # Incomplete episodes go underneath so completed behaviour stays visible.
+    ordered = sorted(episodes, key=lambda t: t.outcome is not None)
+    # An episode with no observations has nothing to draw.
+    ordered = [t for t in ordered if np.asarray(t.obs).size]
+    return draw(env_name, ax, ordered, colors)
+
+
+def _observations(episode: Trajectory, min_dim: int, env_name: str) -> np.ndarray:
+    obs = np.asarray(episode.obs, dtype=np.float64)
+    if obs.ndim == 1:
+        obs = obs[:, None]
+    if obs.ndim != 2 or obs.shape[1] < min_dim:
+        raise ValueError(
+            f"{env_name} plots need (T, >= {min_dim}) observations, got shape {obs.shape}"
+        )
+    return obs
+
+
+# ----- scenes -------------------------------------------------------------------------------
+
+
+def _draw_pusht(
+    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
+) -> str:
+    from matplotlib.patches import Polygon, Rectangle
+
+    from vqbet_cli.envs.pusht_geometry import GOAL_POSE, WALL_SEGMENTS, WORLD_SIZE, t_parts_world
+    from vqbet_cli.envs.pusht_render import GOAL_COLOR, WALL_COLOR
+
+    goal = _rgb(GOAL_COLOR)
+    for part in t_parts_world(GOAL_POSE):
+        ax.add_patch(Polygon(part, closed=True, facecolor=goal, edgecolor="none", alpha=0.6))
+    (lo, _), (hi, _) = WALL_SEGMENTS[1]
+    ax.add_patch(Rectangle((lo, lo), hi - lo, hi - lo, fill=False, edgecolor=_rgb(WALL_COLOR)))
+    for episode in episodes:
+        obs = _observations(episode, 20, env_name)
+        color = colors[episode.outcome]
+        # The block's start outline, recovered from the first observation's keypoints.
+        for part in t_parts_world(pusht_pose_from_keypoints(obs[0, :18].reshape(9, 2))):
+            ax.add_patch(
+                Polygon(part, closed=True, fill=False, edgecolor=color, linewidth=0.6, alpha=0.35)
+            )
+        agent = obs[:, 18:20]
+        ax.plot(agent[:, 0], agent[:, 1], color=color, linewidth=1.0, alpha=0.75)
+        ax.plot(*agent[0], marker="o", markersize=3, color=color)
+    ax.set_xlim(0.0, WORLD_SIZE)
+    # y points down in the env and its frames (image rows); keep plots looking the same.
+    ax.set_ylim(WORLD_SIZE, 0.0)
+    _scene_axes(ax)
+    return "PushT"
+
+
+def pusht_pose_from_keypoints(keypoints: np.ndarray) -> tuple[float, float, float]:
+    """The block pose (x, y, angle) whose keypoints best fit `keypoints` (9, 2), least squares."""
+    from vqbet_cli.envs.pusht_geometry import T_KEYPOINTS
+
+    world = np.asarray(keypoints, dtype=np.float64).reshape(-1, 2)
+    body_c = T_KEYPOINTS - T_KEYPOINTS.mean(axis=0)
+    world_c = world - world.mean(axis=0)
+    # The 2-D Procrustes rotation: angle of sum(body x world) over sum(body . world).
+    cross = float(np.sum(body_c[:, 0] * world_c[:, 1] - body_c[:, 1] * world_c[:, 0]))
+    dot = float(np.sum(body_c * world_c))
+    angle = math.atan2(cross, dot)
+    c, s = math.cos(angle), math.sin(angle)
+    mx, my = T_KEYPOINTS.mean(axis=0)
+    wx, wy = world.mean(axis=0)
+    return float(wx - (c * mx - s * my)), float(wy - (s * mx + c * my)), angle
+
+
+def _draw_blockpush(
+    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
+) -> str:
+    from matplotlib.patches import Circle
+
+    from vqbet_cli.envs.blockpush import GOAL_DISTANCE
+    from vqbet_cli.envs.blockpush_render import TARGET_COLORS, VIEW_SPAN, VIEW_X0, VIEW_Y1
+
+    # Targets first, all of them, so no episode's path is hidden under another's zone.
+    for episode in episodes:
+        first = _observations(episode, 16, env_name)[0]
+        for k in range(2):
+            centre = (first[6 + 3 * k], first[7 + 3 * k])
+            ax.add_patch(
+                Circle(centre, GOAL_DISTANCE, facecolor=_rgb(TARGET_COLORS[k]), edgecolor="none")
+            )
+    for episode in episodes:
+        obs = _observations(episode, 16, env_name)
+        color = colors[episode.outcome]
+        for k in range(2):
+            block = obs[:, 3 * k : 3 * k + 2]
+            ax.plot(block[:, 0], block[:, 1], color=color, linewidth=0.7, linestyle="--")
+            ax.plot(*block[0], marker="s", markersize=3, color=color, fillstyle="none")
+        pusher = obs[:, 12:14]
+        ax.plot(pusher[:, 0], pusher[:, 1], color=color, linewidth=1.1, alpha=0.8)
+    # The renderer's view: x to the right, y up.
+    ax.set_xlim(VIEW_X0, VIEW_X0 + VIEW_SPAN)
+    ax.set_ylim(VIEW_Y1 - VIEW_SPAN, VIEW_Y1)
+    _scene_axes(ax)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return "BlockPush"
+
+
+def _draw_generic(
+    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
+) -> str:
+    """Any other environment: the first two observation dimensions (or the first over time)."""
+    two_d = all(np.asarray(t.obs).ndim == 2 and np.asarray(t.obs).shape[1] >= 2 for t in episodes)
+    for episode in episodes:
+        obs = _observations(episode, 1, env_name)
+        color = colors[episode.outcome]
+        x, y = (obs[:, 0], obs[:, 1]) if two_d else (np.arange(len(obs)), obs[:, 0])
+        ax.plot(x, y, color=color, linewidth=1.0, alpha=0.75)
+        ax.plot(x[0], y[0], marker="o", markersize=3, color=color)
+    ax.set_xlabel("obs[0]" if two_d else "step")
+    ax.set_ylabel("obs[1]" if two_d else "obs[0]")
+    return f"{env_name} (obs[0], obs[1])" if two_d else f"{env_name} (obs[0])"
+
+
+def _scene_axes(ax: Any) -> None:
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=FONT_SIZE - 2)
+
+
+def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
+    r, g, b = color
+    return r / 255, g / 255, b / 255
+
+
+_Scene = Callable[[str, Any, Sequence[Trajectory], dict[str | None, str]], str]
+_SCENES: dict[str, _Scene] = {"pusht": _draw_pusht, "blockpush": _draw_blockpush}

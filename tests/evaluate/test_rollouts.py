@@ -1,0 +1,110 @@
+"""Batched evaluation gives exactly what one-at-a-time evaluation gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vqbet_cli.errors import VqbetError
+from vqbet_cli.evaluate.envgroup import EnvGroup
+from vqbet_cli.evaluate.rollouts import Timing, run_episodes, summarise
+from vqbet_cli.models.policy import load_policy
+
+
+@pytest.fixture(scope="module")
+def blockpush_policy():
+    return load_policy("zoo:blockpush")
+
+
+def _trace(episodes):
+    return [
+        (e.summary(), np.stack(e.actions).tobytes(), np.stack(e.obs).tobytes()) for e in episodes
+    ]
+
+
+def test_batched_equals_sequential_and_workers(blockpush_policy) -> None:
+    seeds = list(range(500, 506))
+    batched = run_episodes(blockpush_policy, "blockpush", seeds, record=True, batch_size=6)
+    sequential = run_episodes(blockpush_policy, "blockpush", seeds, record=True, batch_size=1)
+    workers = run_episodes(
+        blockpush_policy, "blockpush", seeds, record=True, batch_size=4, workers=2
+    )
+    assert _trace(batched) == _trace(sequential) == _trace(workers)
+    assert summarise("blockpush", seeds, batched) == summarise("blockpush", seeds, sequential)
+    # The episodes really differ in length, so rows dropped out mid-batch.
+    assert len({e.steps for e in batched}) > 1
+
+
+def test_pusht_batched_equals_sequential() -> None:
+    policy = load_policy("zoo:pusht")
+    seeds = [100000, 100001, 100002]
+    a = run_episodes(policy, "pusht", seeds, batch_size=3)
+    b = run_episodes(policy, "pusht", seeds, batch_size=1)
+    assert [e.summary() for e in a] == [e.summary() for e in b]
+
+
+def test_sampling_seed_changes_the_draws(blockpush_policy) -> None:
+    from dataclasses import replace
+
+    seeds = [600, 601]
+    first = run_episodes(blockpush_policy, "blockpush", seeds, record=True)
+    blockpush_policy.sampling = replace(blockpush_policy.sampling, seed=1)
+    try:
+        second = run_episodes(blockpush_policy, "blockpush", seeds, record=True)
+    finally:
+        blockpush_policy.sampling = replace(blockpush_policy.sampling, seed=0)
+    assert _trace(first) != _trace(second)
+
+
+def test_timing_and_progress_are_reported(blockpush_policy) -> None:
+    seen: list[tuple[int, int]] = []
+    timing = Timing()
+    run_episodes(
+        blockpush_policy,
+        "blockpush",
+        [700, 701, 702],
+        batch_size=2,
+        timing=timing,
+        progress=lambda done, total: seen.append((done, total)),
+    )
+    assert timing.policy_s > 0 and timing.env_s > 0
+    assert seen[-1] == (3, 3)
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+def test_policy_rows_do_not_depend_on_their_neighbours(blockpush_policy) -> None:
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(5, blockpush_policy.obs_dim)).astype(np.float32)
+    blockpush_policy.reset(5, keys=[10, 11, 12, 13, 14])
+    together = blockpush_policy.act_batch(obs)
+    for row in range(5):
+        blockpush_policy.reset(1, keys=[10 + row])
+        alone = blockpush_policy.act_batch(obs[row : row + 1])
+        assert np.array_equal(alone[0], together[row])
+
+
+def test_keep_rows_continues_the_kept_streams(blockpush_policy) -> None:
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(3, blockpush_policy.obs_dim)).astype(np.float32)
+    blockpush_policy.reset(3, keys=[1, 2, 3])
+    blockpush_policy.act_batch(obs)
+    blockpush_policy.keep_rows([2, 0])
+    kept = blockpush_policy.act_batch(obs[[2, 0]])
+    blockpush_policy.reset(1, keys=[3])
+    blockpush_policy.act_batch(obs[2:3])
+    alone = blockpush_policy.act_batch(obs[2:3])
+    assert np.array_equal(kept[0], alone[0])
+
+
+def test_worker_failures_are_reported() -> None:
+    with EnvGroup("blockpush", 2, workers=2) as envs:
+        envs.reset([0, 1])
+        with pytest.raises(VqbetError, match="environment worker failed"):
+            envs.step([0, 1], np.full((2, 2), np.nan))
+
+
+def test_rendering_keeps_one_frame_per_step(blockpush_policy) -> None:
+    (episode,) = run_episodes(blockpush_policy, "blockpush", [800], record=True, render_size=32)
+    assert len(episode.frames) == episode.steps + 1
+    assert episode.frames[0].shape == (32, 32, 3)
+    assert len(episode.codes) == len(episode.scores) == episode.steps
