@@ -103,10 +103,10 @@ def test_interrupted_collect_keeps_finished_episodes(
 
     real = collect.run_expert_episode
 
-    def interrupt_at_five(env_name: str, seed: int, noise: float):  # noqa: ANN202
+    def interrupt_at_five(env_name: str, seed: int, noise: float, record_clean: bool):  # noqa: ANN202
         if seed == 5:
             raise KeyboardInterrupt
-        return real(env_name, seed, noise)
+        return real(env_name, seed, noise, record_clean)
 
     monkeypatch.setattr(collect, "run_expert_episode", interrupt_at_five)
     out = tmp_path / "line.zarr"
@@ -122,3 +122,25 @@ def test_env_without_expert_is_refused(tmp_path: Path) -> None:
     with pytest.raises(NotAvailableError):
         collect_episodes("pusht", tmp_path / "x.zarr", 1)
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_record_clean_stores_the_noise_free_actions(tmp_path: Path) -> None:
+    noisy = collect_episodes("blockpush", tmp_path / "noisy.zarr", 2, seed=5, noise=0.01)
+    clean = collect_episodes(
+        "blockpush", tmp_path / "clean.zarr", 2, seed=5, noise=0.01, record_clean=True
+    )
+    assert noisy.steps == clean.steps
+    a, b = EpisodeStore.open(noisy.path), EpisodeStore.open(clean.path)
+    # The same noisy actions were executed, so the scenes match step for step...
+    assert np.array_equal(a.read("obs"), b.read("obs"))
+    # ...but the clean store holds what the expert meant, not what the noise made of it.
+    diff = a.read("action") - b.read("action")
+    assert 0.005 < float(np.std(diff)) < 0.02
+    assert b.attrs["record_clean"] is True and a.attrs["record_clean"] is False
+
+
+def test_record_clean_without_noise_changes_nothing(tmp_path: Path) -> None:
+    plain = collect_episodes("blockpush", tmp_path / "a.zarr", 1, seed=9)
+    clean = collect_episodes("blockpush", tmp_path / "b.zarr", 1, seed=9, record_clean=True)
+    a, b = EpisodeStore.open(plain.path), EpisodeStore.open(clean.path)
+    assert np.array_equal(a.read("action"), b.read("action"))

@@ -265,6 +265,11 @@ def collect(
     dest: Path = typer.Option(..., "--out", help="The episode store to write."),
     seed: int = typer.Option(0, "--seed", help="First seed."),
     noise: float = typer.Option(0.0, "--noise", help="Action noise (std, action units)."),
+    record_clean: bool = typer.Option(
+        False,
+        "--record-clean",
+        help="Execute the noisy action but store the expert's noise-free one (demos of recovery).",
+    ),
     workers: int = typer.Option(1, "--workers", help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -283,6 +288,7 @@ def collect(
             workers=workers,
             force=force,
             progress=lambda done, total: bar.update(done, total),
+            record_clean=record_clean,
         )
     if as_json:
         print_json(dataclasses.asdict(summary))

@@ -53,8 +53,14 @@ def expert_factory(env_name: str) -> Callable[..., Any]:
     return resolve_target(spec.expert)
 
 
-def run_expert_episode(env_name: str, seed: int, noise: float) -> ExpertEpisode:
-    """One episode of the environment's expert from `seed`."""
+def run_expert_episode(
+    env_name: str, seed: int, noise: float, record_clean: bool = False
+) -> ExpertEpisode:
+    """One episode of the environment's expert from `seed`.
+
+    With `record_clean`, the noisy action is executed but the expert's noise-free one
+    (its `clean_action`) is stored: the demos then show how to recover from perturbations
+    instead of teaching the noise itself."""
     env = make_env(env_name)
     expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise)
     obs, info = env.reset(seed=seed)
@@ -63,7 +69,8 @@ def run_expert_episode(env_name: str, seed: int, noise: float) -> ExpertEpisode:
     while True:
         action = np.asarray(expert.act(obs), dtype=np.float32)
         observations.append(np.asarray(obs, dtype=np.float32))
-        actions.append(action)
+        recorded = getattr(expert, "clean_action", action) if record_clean else action
+        actions.append(np.asarray(recorded, dtype=np.float32))
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
@@ -77,7 +84,7 @@ def run_expert_episode(env_name: str, seed: int, noise: float) -> ExpertEpisode:
     )
 
 
-def _episode_job(job: tuple[str, int, float]) -> ExpertEpisode:
+def _episode_job(job: tuple[str, int, float, bool]) -> ExpertEpisode:
     return run_expert_episode(*job)
 
 
@@ -89,9 +96,9 @@ def _ignore_sigint() -> None:
 
 
 def _episodes(
-    env_name: str, seeds: list[int], noise: float, workers: int
+    env_name: str, seeds: list[int], noise: float, workers: int, record_clean: bool
 ) -> Iterator[ExpertEpisode]:
-    jobs = [(env_name, s, noise) for s in seeds]
+    jobs = [(env_name, s, noise, record_clean) for s in seeds]
     if workers <= 1:
         yield from map(_episode_job, jobs)
         return
@@ -116,6 +123,7 @@ def collect_episodes(
     workers: int = 1,
     force: bool = False,
     progress: Progress | None = None,
+    record_clean: bool = False,
 ) -> CollectSummary:
     """Write `episodes` expert episodes to the store `out`.
 
@@ -139,14 +147,21 @@ def collect_episodes(
         fps=get_spec(env_name).fps,
         obs_keys=["obs"],
         action_keys=["action"],
-        attrs={"source": f"expert of {env_name}", "noise": noise, "seed0": seed},
+        attrs={
+            "source": f"expert of {env_name}",
+            "noise": noise,
+            "record_clean": record_clean,
+            "seed0": seed,
+        },
     )
     seeds = list(range(seed, seed + episodes))
     modes: dict[int, int] = {}
     successes = 0
     interrupted = False
     try:
-        for done, ep in enumerate(_episodes(env_name, seeds, noise, workers), start=1):
+        for done, ep in enumerate(
+            _episodes(env_name, seeds, noise, workers, record_clean), start=1
+        ):
             store.append_episode(
                 {"obs": ep.obs, "action": ep.actions},
                 {

@@ -217,6 +217,8 @@ class BlockPushOracle:
             [want[0] - pusher_target[0], want[1] - pusher_target[1]], dtype=np.float64
         )
         action = np.clip(action, -MAX_ACTION, MAX_ACTION)
+        # What the oracle meant before its noise: `data collect --record-clean` stores this.
+        self.clean_action = action.astype(np.float32)
         if self.noise > 0:
             action = action + self.rng.normal(0.0, self.noise, size=2)
         return action.astype(np.float32)

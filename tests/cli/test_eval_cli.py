@@ -1,0 +1,83 @@
+"""`vqbet eval` writes metrics, plots and a report; `--compare`; `vqbet rollout --video`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture
+def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _eval_folders(root: Path) -> list[Path]:
+    return sorted(p for p in (root / "eval" / "zoo-blockpush").iterdir() if p.is_dir())
+
+
+def test_eval_writes_report_plots_and_outcomes(cli, in_tmp: Path) -> None:
+    from vqbet_cli.data.collect import collect_episodes
+
+    collect_episodes("blockpush", in_tmp / "demos.zarr", 8, seed=0)
+    result = cli(
+        "eval", "--policy", "zoo:blockpush", "--episodes", "3", "--data", "demos.zarr", "--json"
+    )
+    assert result.code == 0, result.stderr
+    shown = json.loads(result.stdout)
+    assert sum(shown["data_outcomes"].values()) == 8
+    assert shown["data_entropy_bits"] > 0
+    assert set(shown) >= {"outcomes", "entropy_bits", "p1", "p2", "policy_s", "env_s"}
+    (folder,) = _eval_folders(in_tmp)
+    names = {p.name for p in folder.iterdir()}
+    assert names == {
+        "metrics.json",
+        "report.md",
+        "trajectories.png",
+        "data_vs_policy.png",
+        "scores.png",
+    }
+    report = (folder / "report.md").read_text()
+    assert shown["policy_hash"] in report
+
+
+def test_eval_compare_prints_differences(cli, in_tmp: Path) -> None:
+    for seed in ("100000", "100003"):
+        result = cli(
+            "eval", "--policy", "zoo:blockpush", "--episodes", "2", "--seed", seed, "--no-plots"
+        )
+        assert result.code == 0, result.stderr
+    a, b = _eval_folders(in_tmp)
+    result = cli("eval", "--compare", str(a), str(b / "metrics.json"), "--json")
+    assert result.code == 0, result.stderr
+    rows = {row["metric"]: row for row in json.loads(result.stdout)["metrics"]}
+    ma = json.loads((a / "metrics.json").read_text())
+    mb = json.loads((b / "metrics.json").read_text())
+    assert rows["p1"]["diff"] == pytest.approx(mb["p1"]["mean"] - ma["p1"]["mean"])
+
+
+def test_eval_compare_of_a_missing_evaluation_is_one_line(cli, in_tmp: Path) -> None:
+    result = cli("eval", "--compare", "nope", "nope2")
+    assert result.code == 4
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_rollout_writes_a_gif(cli, in_tmp: Path) -> None:
+    from PIL import Image
+
+    result = cli("rollout", "--policy", "zoo:blockpush", "--video", "bp.gif", "--size", "48")
+    assert result.code == 0, result.stderr
+    with Image.open(in_tmp / "bp.gif") as gif:
+        assert gif.size == (48, 48) and gif.n_frames > 10
+    # An existing video is not replaced without --force.
+    again = cli("rollout", "--policy", "zoo:blockpush", "--video", "bp.gif")
+    assert again.code == 5
+
+
+def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
+    result = cli("rollout", "--policy", "zoo:blockpush")
+    assert result.code == 2
+    bad = cli("rollout", "--policy", "zoo:blockpush", "--video", "x.avi")
+    assert bad.code == 2 and "gif" in bad.stderr
