@@ -44,3 +44,13 @@ def test_existing_output_needs_force(tmp_path: Path) -> None:
     with pytest.raises(OutputExistsError, match="--force"):
         ensure_writable_target(tmp_path / "x", force=False)
     ensure_writable_target(tmp_path / "x", force=True)
+
+
+def test_atomic_writes_get_the_usual_file_mode(tmp_path) -> None:
+    import os
+
+    from vqbet_cli.artifacts import atomic_write_text, default_file_mode
+
+    path = tmp_path / "x.json"
+    atomic_write_text(path, "{}")
+    assert os.stat(path).st_mode & 0o777 == default_file_mode()

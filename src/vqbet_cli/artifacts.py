@@ -8,6 +8,7 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from vqbet_cli.errors import OutputExistsError
 
@@ -25,6 +26,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file private (0600); a written artefact gets the usual mode.
+        os.fchmod(fd, default_file_mode())
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
             handle.flush()
@@ -34,6 +37,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def default_file_mode() -> int:
+    """The mode a newly created file gets here (0666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -129,7 +139,6 @@ def write_manifest(folder: Path, kind: str, extra: dict | None = None) -> dict:
 
 def read_manifest(folder: Path, kind: str | None = None, verify: bool = True) -> dict:
     """Read a manifest and check every file it names against its hash."""
-    import json
 
     from vqbet_cli.errors import ArtifactError
 
@@ -137,10 +146,7 @@ def read_manifest(folder: Path, kind: str | None = None, verify: bool = True) ->
     path = folder / MANIFEST
     if not path.is_file():
         raise ArtifactError(f"{folder}: no {MANIFEST} (not an artefact folder)")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ArtifactError(f"{path}: corrupt manifest ({exc})") from exc
+    manifest = read_json(path, "corrupt manifest")
     if kind is not None and manifest.get("kind") != kind:
         raise ArtifactError(f"{folder}: holds a {manifest.get('kind')!r}, expected a {kind!r}")
     if manifest.get("schema_version", 0) > MANIFEST_SCHEMA:
@@ -157,6 +163,18 @@ def read_manifest(folder: Path, kind: str | None = None, verify: bool = True) ->
                     f"{file}: corrupt or modified (its sha256 does not match the manifest)"
                 )
     return manifest
+
+
+def read_json(path: Path, problem: str) -> Any:
+    """A JSON file's content; an unreadable one is an ArtifactError saying `problem`."""
+    import json
+
+    from vqbet_cli.errors import ArtifactError
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path}: {problem} ({exc})") from exc
 
 
 def save_tensors(path: Path, tensors: dict) -> None:

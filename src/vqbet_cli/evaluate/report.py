@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vqbet_cli.artifacts import atomic_write_text, sha256_file
+from vqbet_cli.artifacts import atomic_write_text, read_json, sha256_file
 from vqbet_cli.errors import ArtifactError
 
 REPORT = "report.md"
@@ -85,10 +84,7 @@ def read_metrics(path: Path) -> dict[str, Any]:
     file = path / METRICS if path.is_dir() else path
     if not file.is_file():
         raise ArtifactError(f"{path}: no evaluation there (no {METRICS})")
-    try:
-        data = json.loads(file.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ArtifactError(f"{file}: not a readable metrics file ({exc})") from exc
+    data = read_json(file, "not a readable metrics file")
     if not isinstance(data, dict) or "env" not in data:
         raise ArtifactError(f"{file}: not an evaluation's metrics")
     return data

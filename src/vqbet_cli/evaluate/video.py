@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from vqbet_cli.artifacts import default_file_mode
 from vqbet_cli.errors import NotAvailableError, UsageError
 
 SUFFIXES = (".gif", ".mp4")
@@ -84,9 +85,7 @@ def write_video(frames: Sequence[np.ndarray], path: Path, fps: float) -> None:
     tmp = Path(name)
     try:
         # mkstemp makes the file private; a video gets the usual permissions instead.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, default_file_mode())
         writer(frames, tmp, float(fps))
         if tmp.stat().st_size == 0:
             raise OSError(f"{path}: the video encoder wrote nothing")
@@ -173,7 +172,7 @@ def episode_frames(episodes: Sequence[Any], score_name: str) -> list[np.ndarray]
         for step, frame in enumerate(episode.frames):
             lines = [f"seed {episode.seed}  step {step}"]
             if step > 0 and step - 1 < len(episode.scores):
-                lines.append(f"{score_name} {episode.scores[step - 1]:.3f}")
+                lines.append(f"{score_name} {episode.scores[step - 1]:.3g}")
             if step > 0 and step - 1 < len(episode.codes):
                 lines.append("codes " + " ".join(str(int(c)) for c in episode.codes[step - 1]))
             frames.append(annotate_frame(frame, lines))
