@@ -19,7 +19,6 @@ import numpy as np
 import torch
 
 from vqbet_cli.errors import ArtifactError, UsageError
-from vqbet_cli.models.vqbet import VQBeT
 
 CHUNK_MODES = ("average", "receding")
 
@@ -47,7 +46,10 @@ INFERENCE_DTYPE = torch.float64
 
 
 class Policy:
-    """A trained VQ-BeT policy for one or many environments at once.
+    """A trained policy (VQ-BeT or a baseline) for one or many environments at once.
+
+    The model provides `obs_dim`, `action_dim`, `chunk`, `obs_window`, `random_numbers`,
+    `inference_modules()` and `predict(obs, temperature, uniforms=...)` (see VQBeT).
 
     Each environment row samples its codes from its own generator, seeded by the sampling
     seed and the row's key (its episode seed in evaluations), so an episode's actions do
@@ -56,7 +58,7 @@ class Policy:
 
     def __init__(
         self,
-        model: VQBeT,
+        model: Any,
         info: dict[str, Any],
         sampling: SamplingConfig | None = None,
         device: str = "cpu",
@@ -66,14 +68,15 @@ class Policy:
         self.device = resolve_device(device)
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
         self.model = copy.deepcopy(model).eval().to(self.device, INFERENCE_DTYPE)
-        self.model.tokenizer.to(self.device, INFERENCE_DTYPE)
+        for module in self.model.inference_modules():
+            module.to(self.device, INFERENCE_DTYPE)
         self.info = info
         self.sampling = sampling or SamplingConfig()
-        self.chunk = model.tokenizer.cfg.chunk
-        self.n_layers = model.tokenizer.cfg.layers
+        self.chunk = model.chunk
+        self.n_random = model.random_numbers
         self.sampling.validate(self.chunk)
-        self.obs_window = model.cfg.obs_window
-        self.obs_dim, self.action_dim = model.obs_dim, model.tokenizer.action_dim
+        self.obs_window = model.obs_window
+        self.obs_dim, self.action_dim = model.obs_dim, model.action_dim
         self.last_codes: np.ndarray | None = None
         self.reset()
 
@@ -118,8 +121,9 @@ class Policy:
 
     def _predict(self) -> torch.Tensor:
         uniforms = None
-        if self.sampling.temperature > 0:
-            draws = np.stack([rng.random(self.n_layers) for rng in self._rngs])
+        if self.n_random:
+            # Drawn even at temperature 0, so each row's stream advances the same way always.
+            draws = np.stack([rng.random(self.n_random) for rng in self._rngs])
             uniforms = torch.as_tensor(draws, device=self.device)
         chunks, codes = self.model.predict(
             self._history, self.sampling.temperature, uniforms=uniforms

@@ -44,6 +44,28 @@ class VQBeT(nn.Module):
     def tokenizer(self) -> ActionTokenizer:
         return self.__dict__["tokenizer"]
 
+    # What `Policy` needs of any policy model (baselines provide the same four).
+    @property
+    def chunk(self) -> int:
+        return self.tokenizer.cfg.chunk
+
+    @property
+    def action_dim(self) -> int:
+        return self.tokenizer.action_dim
+
+    @property
+    def obs_window(self) -> int:
+        return self.cfg.obs_window
+
+    @property
+    def random_numbers(self) -> int:
+        """Uniform numbers one prediction of one row consumes: one per code layer."""
+        return self.tokenizer.cfg.layers
+
+    def inference_modules(self) -> list[nn.Module]:
+        """Modules outside this one that inference uses (moved with it by `Policy`)."""
+        return [self.tokenizer]
+
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
         return self.gpt(self.obs_normalizer(obs))
