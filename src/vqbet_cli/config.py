@@ -131,18 +131,84 @@ class TrainConfig:
 
 
 @dataclass
+class BCConfig:
+    """Behaviour cloning baseline: an MLP from the observation window to the action chunk."""
+
+    obs_window: int = 5  # h
+    chunk: int = 5  # action chunk length n
+    hidden: int = 256
+    layers: int = 3  # hidden layers
+    dropout: float = 0.0
+
+    def validate(self) -> None:
+        _positive(self, "obs_window", "chunk", "hidden", "layers")
+        if not 0.0 <= self.dropout < 1.0:
+            raise UsageError("BCConfig.dropout must be in [0, 1)")
+
+
+@dataclass
+class BeTConfig:
+    """Behavior Transformer baseline: k-means action bins, a GPT, bin and offset heads."""
+
+    obs_window: int = 5  # h
+    chunk: int = 5  # action chunk length n
+    bins: int = 24  # k-means centres k
+    kmeans_iters: int = 100  # Lloyd iterations at most (it stops once assignments settle)
+    kmeans_seed: int = 0
+    n_layer: int = 6
+    n_head: int = 6
+    n_embd: int = 120
+    dropout: float = 0.1
+    head_hidden: int = 256
+    focal_gamma: float = 2.0
+    # Offsets are regressed (MSE) in normalised action units, where residuals are small.
+    offset_weight: float = 10.0
+
+    def validate(self) -> None:
+        _positive(
+            self,
+            "obs_window",
+            "chunk",
+            "bins",
+            "kmeans_iters",
+            "n_layer",
+            "n_head",
+            "n_embd",
+            "head_hidden",
+        )
+        if self.n_embd % self.n_head:
+            raise UsageError("BeTConfig.n_embd must be a multiple of n_head")
+
+
+@dataclass
 class RunConfig:
-    """Everything a run was made with."""
+    """Everything a run was made with.
+
+    `method` picks the policy (vqbet, bc, bet, diffusion-c, diffusion-t); each baseline
+    reads its own section. `diffusion` stays a mapping here: its config class lives with
+    its model and checks it when the method is built.
+    """
 
     data: str = ""
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    method: str = "vqbet"
+    bc: BCConfig = field(default_factory=BCConfig)
+    bet: BeTConfig = field(default_factory=BeTConfig)
+    diffusion: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
+        from vqbet_cli.models.methods import get_method
+
         self.tokenizer.validate()
         self.policy.validate()
         self.train.validate()
+        self.bc.validate()
+        self.bet.validate()
+        get_method(self.method)  # an unknown name is refused, listing the known ones
+        if not isinstance(self.diffusion, dict):
+            raise UsageError("the diffusion section must be a mapping")
 
 
 def _positive(cfg: object, *names: str) -> None:

@@ -26,7 +26,6 @@ NOT_AVAILABLE = [
     ["ablate"],
     ["benchmark"],
     ["deploy", "--robot", "stretch"],
-    ["train", "--method", "bc"],
 ]
 
 

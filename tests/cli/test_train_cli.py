@@ -269,3 +269,55 @@ def test_eval_every_refuses_an_unregistered_environment_up_front(cli, tmp_path: 
     result = cli("train", "--stage", "gpt", "--run", run, "--eval-every", 5)
     _one_line_error(result, 2)
     assert not (run / "policy").exists()
+
+
+BASELINE_CONFIG = """\
+method: bet
+bc: {obs_window: 3, chunk: 2, hidden: 32, layers: 2}
+bet: {obs_window: 3, chunk: 2, bins: 4, n_layer: 1, n_head: 2, n_embd: 16, head_hidden: 16}
+train: {steps: 20, batch_size: 16, warmup_steps: 2, checkpoint_every: 10, log_every: 5}
+"""
+
+
+def test_unknown_method_and_a_tokenizer_stage_without_tokenizer_are_usage_errors(
+    cli, tmp_path: Path, tiny
+) -> None:
+    data, config = tiny
+    run = tmp_path / "r"
+    result = cli("train", "--method", "gail", "--data", data, "--run", run, "--config", config)
+    _one_line_error(result, 2)
+    assert "unknown method 'gail' (known: bc, bet, diffusion-c, diffusion-t, vqbet)" in (
+        result.stderr
+    )
+    result = cli("train", "--method", "bc", "--stage", "vq", "--data", data, "--run", run)
+    _one_line_error(result, 2)
+    assert "method bc has no tokenizer" in result.stderr
+    assert not run.exists()
+
+
+def test_a_recipe_chooses_the_baseline_and_the_method_option_overrides_it(
+    cli, tmp_path: Path, tiny
+) -> None:
+    data, _ = tiny
+    config = tmp_path / "baseline.yaml"
+    config.write_text(BASELINE_CONFIG)
+    run = tmp_path / "bet"
+    result = cli("train", "--stage", "all", "--data", data, "--run", run, "--config", config)
+    assert result.code == 0, result.stderr
+    assert (run / "policy" / "config.yaml").read_text().startswith("method: bet\n")
+    assert not (run / "tokenizer").exists()
+    assert json.loads((run / "manifest.json").read_text())["method"] == "bet"
+    run = tmp_path / "bc"
+    args = ("--data", data, "--run", run, "--config", config, "--eval-every", 10)
+    result = cli("train", "--method", "bc", *args, "--eval-episodes", 1)
+    assert result.code == 0, result.stderr
+    assert "best policy: step" in result.stdout
+    assert (run / "policy" / "best" / "manifest.json").exists()
+    assert len((run / "policy" / "evals.jsonl").read_text().splitlines()) == 2
+    result = cli("eval", "--run", run, "--env", "pusht", "--checkpoint", "best", "--json")
+    assert result.code == 0, result.stderr
+    # Resuming from the last checkpoint rewrites the same final policy.
+    before = (run / "policy" / "weights.safetensors").read_bytes()
+    result = cli("train", "--method", "bc", "--run", run, "--resume", "--eval-episodes", 1)
+    assert result.code == 0, result.stderr
+    assert (run / "policy" / "weights.safetensors").read_bytes() == before

@@ -108,3 +108,14 @@ def test_rendering_keeps_one_frame_per_step(blockpush_policy) -> None:
     assert len(episode.frames) == episode.steps + 1
     assert episode.frames[0].shape == (32, 32, 3)
     assert len(episode.codes) == len(episode.scores) == episode.steps
+
+
+def test_traced_sampling_graph_equals_the_eager_modules() -> None:
+    seeds = [900, 901, 902]
+    fast = load_policy("zoo:blockpush")
+    eager = load_policy("zoo:blockpush")
+    eager.fast = False
+    a = run_episodes(fast, "blockpush", seeds, record=True)
+    b = run_episodes(eager, "blockpush", seeds, record=True)
+    assert fast._traced and eager._traced is False
+    assert _trace(a) == _trace(b)

@@ -1,4 +1,4 @@
-"""`vqbet train`: train the tokenizer and the GPT policy."""
+"""`vqbet train`: train the tokenizer and the GPT policy, or a baseline policy."""
 
 from __future__ import annotations
 
@@ -21,6 +21,11 @@ at the last), from seeds --eval-seed .. +--eval-episodes; each result is a line 
 policy/evals.jsonl, and the best by the environment's main metric is kept in policy/best/
 (`load_policy(run, checkpoint="best")`, `vqbet zoo add RUN --checkpoint best`).
 
+--method bc|bet|diffusion-c|diffusion-t trains a baseline instead of VQ-BeT (the config's
+`method`, else vqbet), from the config's section of that name (`bc:`, `bet:`,
+`diffusion:`). Baselines have no tokenizer: --stage gpt and all train their policy, --stage
+vq is refused.
+
 Example: vqbet train --stage all --data pusht.zarr --run runs/pusht --steps 20000"""
 
 
@@ -33,7 +38,9 @@ def train(
     run: Path = typer.Option(None, "--run", help="Run directory (default: newest, or new)."),
     data: Path = typer.Option(None, "--data", help="Episode store to train on."),
     config: Path = typer.Option(None, "--config", help="Run config (YAML)."),
-    method: str = typer.Option("vqbet", "--method", help="vqbet (baselines come later)."),
+    method: str = typer.Option(
+        None, "--method", help="vqbet, bc, bet, diffusion-c or diffusion-t (default: config's)."
+    ),
     steps: int = typer.Option(None, "--steps", help="Policy training steps."),
     batch_size: int = typer.Option(None, "--batch-size", help="Policy batch size."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
@@ -50,14 +57,13 @@ def train(
     ),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
-    from vqbet_cli.errors import NotAvailableError, UsageError
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.methods import get_method
 
     if stage not in ("vq", "gpt", "all"):
         raise UsageError(f"--stage must be vq, gpt or all, not '{stage}'")
-    if method != "vqbet":
-        raise NotAvailableError(
-            f"--method {method}: baselines are not available in this version yet"
-        )
+    if method is not None:
+        get_method(method)  # an unknown name is refused before anything is written
     run_stages(
         stage,
         run=run,
@@ -66,6 +72,7 @@ def train(
         device=device,
         resume=resume,
         force=force,
+        method=method,
         train={
             "steps": steps,
             "batch_size": batch_size,
@@ -86,29 +93,47 @@ def run_stages(
     device: str,
     resume: bool,
     force: bool,
+    method: str | None = None,
     **overrides: dict[str, Any],
 ) -> None:
-    """Resolve the run and config, then train the requested stages in order."""
+    """Resolve the run, config and method, then train the requested stages in order."""
+    import dataclasses
+
     from vqbet_cli.artifacts import ensure_writable_target
     from vqbet_cli.cli.runopts import build_config, resolve_run
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.methods import get_method
     from vqbet_cli.train.runs import POLICY, TOKENIZER, new_run_dir, save_run_config
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
-    if run is None and stage != "gpt" and data is not None:
+    # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
+    # run need not exist yet.
+    guess = get_method(_requested_method(method, config, run))
+    needs_run = stage == "gpt" and guess.needs_tokenizer
+    if run is None and not needs_run and data is not None:
         run = new_run_dir(None, data)
         err.print(f"new run: {run}", highlight=False)
-    run = resolve_run(run, must_exist=stage == "gpt")
+    run = resolve_run(run, must_exist=needs_run)
     cfg = build_config(run, data, config, overrides)
+    if method is not None:
+        cfg = dataclasses.replace(cfg, method=method)
+    chosen = get_method(cfg.method)
+    if stage == "vq" and not chosen.needs_tokenizer:
+        raise UsageError(
+            f"--stage vq: method {chosen.name} has no tokenizer; use --stage gpt or all"
+        )
+    chosen.config(cfg)  # the method's section checked (or the method refused) up front
+    tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg.data)
     if not resume:
-        if stage in ("vq", "all"):
+        if tokenizer_stage:
             ensure_writable_target(run / TOKENIZER / "manifest.json", force)
         if stage in ("gpt", "all"):
             ensure_writable_target(run / POLICY / "manifest.json", force)
     save_run_config(run, cfg)
     summary: dict[str, Any] = {"run": str(run)}
-    if stage in ("vq", "all"):
+    if tokenizer_stage:
         metrics = train_tokenizer(run, cfg, device, resume=resume)
         summary["tokenizer"] = {k: metrics[k] for k in ("train", "holdout") if k in metrics}
         _print_tokenizer(metrics)
@@ -131,6 +156,19 @@ def run_stages(
             )
     out.print(f"wrote {run}", highlight=False)
     (run / "last_train.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def _requested_method(method: str | None, config: Path | None, run: Path | None) -> str:
+    """The method to train: --method, else the YAML config's, else the run's, else vqbet."""
+    from vqbet_cli.config import load_yaml
+
+    if method is not None:
+        return method
+    if config is not None and "method" in (recipe := load_yaml(config)):
+        return str(recipe["method"])
+    if run is not None and (run / "config.yaml").exists():
+        return str(load_yaml(run / "config.yaml").get("method", "vqbet"))
+    return "vqbet"
 
 
 def _check_eval_env(data: str) -> None:

@@ -56,7 +56,7 @@ class CodeHeads(nn.Module):
     def sample(
         self,
         features: torch.Tensor,
-        temperature: float,
+        temperature: float | torch.Tensor,
         generator: torch.Generator | None = None,
         uniforms: torch.Tensor | None = None,
     ) -> torch.Tensor:
@@ -72,7 +72,8 @@ class CodeHeads(nn.Module):
             if self.autoregressive and layer:
                 inp = torch.cat([features, self._onehot(torch.stack(codes, 1), features)], dim=-1)
             logits = head(inp)
-            if temperature <= 0:
+            # A tensor temperature is > 0 by contract: it is how a traced graph receives it.
+            if not isinstance(temperature, torch.Tensor) and temperature <= 0:
                 code = logits.argmax(dim=-1)
             else:
                 probs = F.softmax(logits / temperature, dim=-1)

@@ -10,6 +10,7 @@ all use this object.
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +63,7 @@ class Policy:
         info: dict[str, Any],
         sampling: SamplingConfig | None = None,
         device: str = "cpu",
+        fast: bool = True,
     ) -> None:
         from vqbet_cli.train.stages import resolve_device
 
@@ -78,6 +80,12 @@ class Policy:
         self.obs_window = model.obs_window
         self.obs_dim, self.action_dim = model.obs_dim, model.action_dim
         self.last_codes: np.ndarray | None = None
+        # `fast`: run the traced sampling graph (see `_graph`); False: the eager modules.
+        self.fast = fast
+        self._traced: Any = None
+        self._temperature = torch.tensor(
+            self.sampling.temperature, dtype=INFERENCE_DTYPE, device=self.device
+        )
         self.reset()
 
     @property
@@ -93,68 +101,95 @@ class Policy:
             raise UsageError(f"reset got {len(keys)} keys for {batch_size} rows")
         self.batch_size = batch_size
         self._rngs = [np.random.default_rng([self.sampling.seed, key]) for key in keys]
-        # Preallocated buffers: history (B, h, O), recent chunks (B, n, n, A), queue (B, n, A).
-        shape = (batch_size, self.obs_window, self.obs_dim)
-        self._history = torch.zeros(shape, device=self.device, dtype=INFERENCE_DTYPE)
-        self._chunks = torch.zeros(
-            batch_size,
-            self.chunk,
-            self.chunk,
-            self.action_dim,
-            device=self.device,
-            dtype=INFERENCE_DTYPE,
+        # The per-step bookkeeping lives in numpy: at batch 1 a torch op costs several
+        # microseconds of dispatch, a numpy one about one. Buffers are preallocated:
+        # history (B, h, O), the ring of recent chunks (B, n, n, A).
+        self._history = np.zeros((batch_size, self.obs_window, self.obs_dim), dtype=np.float64)
+        self._chunks = np.zeros(
+            (batch_size, self.chunk, self.chunk, self.action_dim), dtype=np.float64
         )
-        self._filled = torch.zeros(batch_size, dtype=torch.long, device=self.device)
+        self._filled = 0  # chunks in the ring so far (the same for every row)
+        self._diagonal = np.arange(self.chunk)
         self._queue_left = 0
         self._step = 0
 
     def keep_rows(self, rows: Sequence[int] | np.ndarray) -> None:
         """Continue with only these rows (in this order): finished episodes drop out."""
-        index = torch.as_tensor(np.asarray(rows, dtype=np.int64), device=self.device)
+        index = np.asarray(rows, dtype=np.int64)
         self._history = self._history[index]
         self._chunks = self._chunks[index]
-        self._filled = self._filled[index]
-        self._rngs = [self._rngs[int(i)] for i in np.asarray(rows)]
+        self._rngs = [self._rngs[int(i)] for i in index]
         if self.last_codes is not None:
-            self.last_codes = self.last_codes[np.asarray(rows, dtype=np.int64)]
+            self.last_codes = self.last_codes[index]
         self.batch_size = len(self._rngs)
 
-    def _predict(self) -> torch.Tensor:
+    def _predict(self) -> np.ndarray:
+        """Chunks (B, n, A) in environment units for the current history."""
         uniforms = None
         if self.n_random:
             # Drawn even at temperature 0, so each row's stream advances the same way always.
             draws = np.stack([rng.random(self.n_random) for rng in self._rngs])
-            uniforms = torch.as_tensor(draws, device=self.device)
-        chunks, codes = self.model.predict(
-            self._history, self.sampling.temperature, uniforms=uniforms
-        )
+            uniforms = torch.from_numpy(draws).to(self.device)
+        history = torch.from_numpy(self._history).to(self.device)
+        graph = self._graph() if uniforms is not None and self.sampling.temperature > 0 else None
+        if graph is not None:
+            chunks, codes = graph(history, uniforms, self._temperature)
+        else:
+            chunks, codes = self.model.predict(
+                history, self.sampling.temperature, uniforms=uniforms
+            )
         self.last_codes = codes.cpu().numpy()
-        return chunks
+        return chunks.cpu().numpy()
+
+    def _graph(self) -> Any:
+        """The model's sampling path traced and frozen into one graph, built at the first
+        prediction: it computes exactly what the eager modules compute (the same kernels;
+        tested), with a fraction of their per-call Python cost. None where the model has no
+        such path or tracing fails, and the eager modules serve."""
+        if self._traced is None:
+            self._traced = False
+            if self.fast and hasattr(self.model, "sampling_graph"):
+                example = (
+                    torch.from_numpy(self._history).to(self.device),
+                    torch.zeros(self.batch_size, self.n_random, dtype=INFERENCE_DTYPE).to(
+                        self.device
+                    ),
+                    self._temperature,
+                )
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")  # tracer chatter about constants
+                        graph = self.model.sampling_graph().eval()
+                        traced = torch.jit.trace(graph, example, check_trace=False)
+                        self._traced = torch.jit.freeze(traced)
+                except (RuntimeError, TypeError, ValueError):
+                    self._traced = False
+        return self._traced or None
 
     @torch.inference_mode()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions (B, A) for one observation of each environment (B, O)."""
-        obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
-        obs_t = obs_t.to(INFERENCE_DTYPE)
-        if obs_t.shape != (self.batch_size, self.obs_dim):
+        # Through float32 first: the observations the policy was trained on were float32.
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.shape != (self.batch_size, self.obs_dim):
             raise UsageError(
                 f"expected observations of shape ({self.batch_size}, {self.obs_dim}),"
-                f" got {tuple(obs_t.shape)}; call reset(batch_size) first"
+                f" got {tuple(obs.shape)}; call reset(batch_size) first"
             )
-        self._push_history(obs_t)
+        self._push_history(obs)
         if self.sampling.chunk_mode == "receding":
             return self._act_receding()
         chunks = self._predict()
-        # Row k of the ring holds the chunk predicted k steps ago; its entry k is for now.
-        self._chunks = torch.roll(self._chunks, 1, dims=1)
-        self._chunks[:, 0] = chunks
-        self._filled = torch.clamp(self._filled + 1, max=self.chunk)
-        k = torch.arange(self.chunk, device=self.device)
-        now = self._chunks[:, k, k]  # (B, n, A): each past chunk's action for this step
-        valid = (k[None, :] < self._filled[:, None]).to(now.dtype)[..., None]
-        action = (now * valid).sum(1) / valid.sum(1)
         self._step += 1
-        return action.to(torch.float32).cpu().numpy()
+        if self.chunk == 1:
+            return chunks[:, 0].astype(np.float32)
+        # Row k of the ring holds the chunk predicted k steps ago; its entry k is for now.
+        self._chunks[:, 1:] = self._chunks[:, :-1]
+        self._chunks[:, 0] = chunks
+        self._filled = min(self._filled + 1, self.chunk)
+        k = self._diagonal[: self._filled]
+        now = self._chunks[:, k, k]  # (B, filled, A): each past chunk's action for this step
+        return now.mean(axis=1).astype(np.float32)
 
     def _act_receding(self) -> np.ndarray:
         horizon = self.sampling.action_horizon or self.chunk
@@ -164,14 +199,14 @@ class Policy:
         action = self._chunks[:, 0, horizon - self._queue_left]
         self._queue_left -= 1
         self._step += 1
-        return action.to(torch.float32).cpu().numpy()
+        return action.astype(np.float32)
 
-    def _push_history(self, obs: torch.Tensor) -> None:
+    def _push_history(self, obs: np.ndarray) -> None:
         if self._step == 0:
             # The first observation fills the window, as the training windows were padded.
             self._history[:] = obs[:, None]
         else:
-            self._history = torch.roll(self._history, -1, dims=1)
+            self._history[:, :-1] = self._history[:, 1:]
             self._history[:, -1] = obs
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -230,18 +265,17 @@ def load_policy(
     sampling: SamplingConfig | None = None,
     checkpoint: int | str | None = None,
 ) -> Policy:
-    """Load a trained policy (and its tokenizer), checking every file against its manifest.
+    """Load a trained policy (VQ-BeT with its tokenizer, or a baseline: the method its
+    artefact records), checking every file against its manifest.
 
     Without `sampling`: the folder's recommended sampling (sampling.yaml), else the defaults.
     `checkpoint`: the policy as saved at that training step of a run directory instead, or
     "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
     """
-    from vqbet_cli.train.runs import POLICY, TOKENIZER
     from vqbet_cli.train.stages import (
         load_best_model,
         load_checkpoint_model,
-        load_policy_model,
-        load_tokenizer,
+        load_policy_folder,
         parse_checkpoint,
     )
 
@@ -254,10 +288,5 @@ def load_policy(
     if checkpoint is not None:
         model, info = load_checkpoint_model(root, checkpoint)
         return Policy(model, {**info, "path": f"{root}@step{checkpoint}"}, sampling, device)
-    if not (root / POLICY / "manifest.json").exists():
-        raise ArtifactError(f"{root}: has no trained policy (no {POLICY}/manifest.json)")
-    if not (root / TOKENIZER / "manifest.json").exists():
-        raise ArtifactError(f"{root}: has no tokenizer (no {TOKENIZER}/manifest.json)")
-    tok, tok_manifest = load_tokenizer(root / TOKENIZER)
-    model, info = load_policy_model(root / POLICY, tok, tok_manifest["content_hash"])
+    model, info = load_policy_folder(root)
     return Policy(model, {**info, "path": str(root)}, sampling, device)

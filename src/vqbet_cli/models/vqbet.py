@@ -122,7 +122,30 @@ class VQBeT(nn.Module):
         last position of observation windows (B, h, O); see CodeHeads.sample for `uniforms`."""
         feats = self.features(obs)[:, -1]
         codes = self.code_heads.sample(feats, temperature, generator, uniforms)
+        return self._chunks_of(feats, codes), codes
+
+    def _chunks_of(self, feats: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
         flat = self.tokenizer.decode(codes)
         if self.offset_head is not None:
             flat = flat + self.offset_head(feats, codes)
-        return self.tokenizer.to_actions(flat), codes
+        return self.tokenizer.to_actions(flat)
+
+    def sampling_graph(self) -> nn.Module:
+        """`predict` with uniforms as one module `(obs, uniforms, temperature) -> (chunks,
+        codes)` whose control flow does not depend on the data, so `Policy` can trace it."""
+        return _SampledPredict(self)
+
+
+class _SampledPredict(nn.Module):
+    def __init__(self, model: VQBeT) -> None:
+        super().__init__()
+        self.model = model
+        # The tokenizer is not a submodule of the model; here it must be one to be traced.
+        self.tokenizer = model.tokenizer
+
+    def forward(
+        self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        feats = self.model.features(obs)[:, -1]
+        codes = self.model.code_heads.sample(feats, temperature, uniforms=uniforms)
+        return self.model._chunks_of(feats, codes), codes

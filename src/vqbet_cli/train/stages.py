@@ -2,6 +2,9 @@
 
 Stage 1 (`vq`) learns the action tokenizer and writes `tokenizer/`; stage 2 (`gpt`) loads
 that tokenizer frozen, checks its hash against the run's record, and writes `policy/`.
+The baselines (`RunConfig.method`, see models/methods.py) have no tokenizer: they train
+only stage 2, and their `policy/` records the method and its config instead of a
+tokenizer hash.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from vqbet_cli.config import (
     to_dict,
 )
 from vqbet_cli.errors import ArtifactError, DataError, UsageError
+from vqbet_cli.models.methods import FitData, Method, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
 from vqbet_cli.train.data import (
@@ -243,14 +247,35 @@ def run_tokenizer(run: Path) -> tuple[ActionTokenizer, dict[str, Any]]:
     return tok, manifest
 
 
+def fit_data(demos: Demonstrations, episodes: np.ndarray, chunk: int) -> FitData:
+    """What a policy fits before training, from the chosen (training) episodes."""
+    rows = _episode_rows(demos, episodes)
+    return FitData(
+        obs=demos.obs[rows],
+        actions=demos.actions[rows],
+        chunks=tokenizer_chunks(demos, episodes, chunk),
+    )
+
+
+def method_chunk(method: Method, mcfg: Any, tok: ActionTokenizer | None) -> int:
+    """The action chunk length a method predicts: its tokenizer's, else its config's."""
+    return tok.cfg.chunk if tok is not None else int(mcfg.chunk)
+
+
 def train_policy(
     run: Path, cfg: RunConfig, device: str = "cpu", resume: bool = False
 ) -> dict[str, Any]:
-    """Train the GPT policy on the run's data with its frozen tokenizer; write `run/policy/`."""
-    pcfg, tcfg = cfg.policy, cfg.train
-    tok, tok_manifest = run_tokenizer(run)
+    """Train the run's policy (`cfg.method`; VQ-BeT with its frozen tokenizer, or a
+    baseline) on the run's data and write `run/policy/`."""
+    tcfg = cfg.train
+    method = get_method(cfg.method)
+    mcfg = method.config(cfg)
+    tok, tok_hash = None, None
+    if method.needs_tokenizer:
+        tok, tok_manifest = run_tokenizer(run)
+        tok_hash = tok_manifest["content_hash"]
     demos = load_demonstrations(cfg.data)
-    if demos.action_dim != tok.action_dim:
+    if tok is not None and demos.action_dim != tok.action_dim:
         raise DataError(
             f"{cfg.data}: actions have {demos.action_dim} dimensions, the run's "
             f"tokenizer was trained on {tok.action_dim}"
@@ -262,15 +287,15 @@ def train_policy(
         evaluation_env(demos.env)  # refused now rather than at the first evaluation
     train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
     windows = step_windows(demos.episode_ends, train_eps)
-    obs_idx, act_idx = policy_indices(demos.episode_ends, windows, pcfg.obs_window, tok.cfg.chunk)
+    chunk = method_chunk(method, mcfg, tok)
+    obs_idx, act_idx = policy_indices(demos.episode_ends, windows, mcfg.obs_window, chunk)
+    fit = fit_data(demos, train_eps, chunk)
     dev = resolve_device(device)
     torch.manual_seed(tcfg.seed)
-    model = VQBeT(pcfg, demos.obs_dim, tok)
-    model.obs_normalizer.load_state_dict(
-        _fit_normalizer(demos.obs[_episode_rows(demos, train_eps)])
-    )
+    model = method.build(mcfg, demos.obs_dim, demos.action_dim, fit, tok)
     model.to(dev)
-    tok.to(dev)
+    if tok is not None:
+        tok.to(dev)
     obs_t = torch.from_numpy(demos.obs).to(dev)
     act_t = torch.from_numpy(demos.actions).to(dev)
     obs_idx_t, act_idx_t = torch.from_numpy(obs_idx).to(dev), torch.from_numpy(act_idx).to(dev)
@@ -282,10 +307,8 @@ def train_policy(
         idx = idx.to(dev)
         return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
 
-    def save_best(best: VQBeT, at_step: int, record: dict[str, Any]) -> None:
-        write_step_policy(
-            run, at_step, out / BEST, best, demos, tok_manifest["content_hash"], cfg, record
-        )
+    def save_best(best: torch.nn.Module, at_step: int, record: dict[str, Any]) -> None:
+        write_step_policy(run, at_step, out / BEST, best, demos, tok_hash, cfg, record)
 
     evaluation = PeriodicEvaluation(
         run,
@@ -315,7 +338,8 @@ def train_policy(
         hook=evaluation,
     )
     model.cpu()
-    tok.cpu()
+    if tok is not None:
+        tok.cpu()
     metrics: dict[str, Any] = {
         "training": _loop_summary(result),
         "final": result.last_metrics,
@@ -323,12 +347,24 @@ def train_policy(
     }
     if (evals := evaluation.summary()) is not None:
         metrics["evals"] = evals
-    save_policy(out, model, metrics, demos, tok_manifest["content_hash"], cfg)
-    update_run_manifest(run, policy_hash=read_manifest(out, "policy")["content_hash"])
+    save_policy(out, model, metrics, demos, tok_hash, cfg)
+    policy_hash = read_manifest(out, "policy")["content_hash"]
+    if method.needs_tokenizer:
+        update_run_manifest(run, policy_hash=policy_hash)
+    else:
+        update_run_manifest(
+            run,
+            data=str(cfg.data),
+            data_fingerprint=demos.fingerprint,
+            method=method.name,
+            policy_hash=policy_hash,
+        )
     return metrics
 
 
-def _policy_optimizer(model: VQBeT, lr: float, weight_decay: float) -> torch.optim.Optimizer:
+def _policy_optimizer(
+    model: torch.nn.Module, lr: float, weight_decay: float
+) -> torch.optim.Optimizer:
     # Decay matrices only; biases, norms and embeddings are left alone (nanoGPT's split).
     decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
     no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
@@ -342,36 +378,55 @@ def _policy_optimizer(model: VQBeT, lr: float, weight_decay: float) -> torch.opt
     )
 
 
+def _policy_spec(model: torch.nn.Module, demos: Demonstrations, cfg: RunConfig) -> dict:
+    """A policy artefact's config.yaml; VQ-BeT's carries no method key (absent = vqbet)."""
+    method = get_method(cfg.method)
+    if method.needs_tokenizer:
+        return {
+            "policy": to_dict(model.cfg),
+            "obs_dim": model.obs_dim,
+            "env": demos.env,
+            "fps": None,
+            "train": to_dict(cfg.train),
+        }
+    return {
+        "method": method.name,
+        method.section: to_dict(method.config(cfg)),
+        "obs_dim": model.obs_dim,
+        "action_dim": model.action_dim,
+        "env": demos.env,
+        "fps": None,
+        "train": to_dict(cfg.train),
+    }
+
+
 def save_policy(
     folder: Path,
-    model: VQBeT,
+    model: torch.nn.Module,
     metrics: dict[str, Any],
     demos: Demonstrations,
-    tokenizer_hash: str,
+    tokenizer_hash: str | None,
     cfg: RunConfig,
     extra: dict[str, Any] | None = None,
 ) -> None:
-    """Write a policy artefact in `folder`; `extra` adds fields to its manifest."""
+    """Write a policy artefact in `folder`; `extra` adds fields to its manifest.
+
+    `tokenizer_hash`: the VQ-BeT policy's tokenizer; None for a method without one, whose
+    manifest names its method instead."""
     folder.mkdir(parents=True, exist_ok=True)
     save_tensors(folder / "weights.safetensors", model.state_dict())
-    atomic_write_text(
-        folder / "config.yaml",
-        dump_yaml(
-            {
-                "policy": to_dict(model.cfg),
-                "obs_dim": model.obs_dim,
-                "env": demos.env,
-                "fps": None,
-                "train": to_dict(cfg.train),
-            }
-        ),
-    )
+    atomic_write_text(folder / "config.yaml", dump_yaml(_policy_spec(model, demos, cfg)))
     atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    link = (
+        {"tokenizer_hash": tokenizer_hash}
+        if get_method(cfg.method).needs_tokenizer
+        else {"method": cfg.method}
+    )
     write_manifest(
         folder,
         "policy",
         {
-            "tokenizer_hash": tokenizer_hash,
+            **link,
             "data": demos.path,
             "data_fingerprint": demos.fingerprint,
             **(extra or {}),
@@ -379,17 +434,32 @@ def save_policy(
     )
 
 
+def saved_method(folder: Path) -> Method:
+    """The method a policy artefact was trained with (its config's `method`, else vqbet)."""
+    path = Path(folder) / "config.yaml"
+    spec = load_yaml(path) if path.exists() else {}
+    return get_method(spec.get("method", "vqbet"))
+
+
 def load_policy_model(
-    folder: Path, tok: ActionTokenizer, tokenizer_hash: str
-) -> tuple[VQBeT, dict[str, Any]]:
+    folder: Path, tok: ActionTokenizer | None = None, tokenizer_hash: str | None = None
+) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """A policy artefact, verified against its manifest; VQ-BeT's needs its tokenizer."""
     manifest = read_manifest(folder, "policy")
-    if manifest.get("tokenizer_hash") != tokenizer_hash:
-        raise ArtifactError(
-            f"{folder}: trained with tokenizer {str(manifest.get('tokenizer_hash'))[:12]},"
-            f" not the one beside it ({tokenizer_hash[:12]})"
-        )
     spec = load_yaml(Path(folder) / "config.yaml")
-    model = VQBeT(from_dict(PolicyConfig, spec["policy"]), int(spec["obs_dim"]), tok)
+    method = get_method(spec.get("method", "vqbet"))
+    if method.needs_tokenizer:
+        if tok is None or tokenizer_hash is None:
+            raise ArtifactError(f"{folder}: a {method.name} policy needs its tokenizer")
+        if manifest.get("tokenizer_hash") != tokenizer_hash:
+            raise ArtifactError(
+                f"{folder}: trained with tokenizer {str(manifest.get('tokenizer_hash'))[:12]},"
+                f" not the one beside it ({tokenizer_hash[:12]})"
+            )
+        model = VQBeT(from_dict(PolicyConfig, spec["policy"]), int(spec["obs_dim"]), tok)
+    else:
+        mcfg = from_dict(method.config_class(), spec.get(method.section))
+        model = method.build(mcfg, int(spec["obs_dim"]), int(spec["action_dim"]), None, None)
     try:
         model.load_state_dict(load_tensors(Path(folder) / "weights.safetensors"))
     except RuntimeError as exc:
@@ -398,7 +468,7 @@ def load_policy_model(
     return model, {**manifest, "env": spec.get("env")}
 
 
-def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
+def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[str, Any]]:
     """The policy as it was at checkpoint `step` of a run (finished or still training)."""
     from vqbet_cli.data.store import EpisodeStore
 
@@ -409,15 +479,23 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[VQBeT, dict[str, Any]]:
             f"{run}: no policy checkpoint at step {step} (kept: {', '.join(kept) or 'none'})"
         )
     cfg = load_run_config(run)
-    tok, tok_manifest = run_tokenizer(run)
+    method = get_method(cfg.method)
     tensors = load_tensors(folder / "model.safetensors")
-    model = VQBeT(cfg.policy, int(tensors["obs_normalizer.mean"].shape[0]), tok)
+    obs_dim = int(tensors["obs_normalizer.mean"].shape[0])
+    env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
+    info: dict[str, Any] = {"env": env, "checkpoint": step}
+    if method.needs_tokenizer:
+        tok, tok_manifest = run_tokenizer(run)
+        model = VQBeT(cfg.policy, obs_dim, tok)
+        info["tokenizer_hash"] = tok_manifest["content_hash"]
+    else:
+        action_dim = int(tensors["action_normalizer.mean"].shape[0])
+        model = method.build(method.config(cfg), obs_dim, action_dim, None, None)
+        info["method"] = method.name
     try:
         model.load_state_dict(tensors)
     except RuntimeError as exc:
         raise ArtifactError(f"{folder}: weights do not fit the run's config ({exc})") from exc
-    env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
-    info = {"env": env, "checkpoint": step, "tokenizer_hash": tok_manifest["content_hash"]}
     return model.eval(), info
 
 
@@ -434,19 +512,34 @@ def parse_checkpoint(value: int | str | None) -> int | str | None:
     return step
 
 
-def load_best_model(root: Path) -> tuple[VQBeT, dict[str, Any]]:
+def load_best_model(root: Path) -> tuple[torch.nn.Module, dict[str, Any]]:
     """The best policy periodic evaluation kept (`policy/best/`), with its tokenizer."""
     folder = Path(root) / POLICY / BEST
     if not (folder / "manifest.json").exists():
         raise ArtifactError(
             f"{root}: has no best policy (no {POLICY}/{BEST}/); train with --eval-every to keep one"
         )
-    tok, tok_manifest = load_tokenizer(Path(root) / TOKENIZER)
-    model, info = load_policy_model(folder, tok, tok_manifest["content_hash"])
+    if saved_method(folder).needs_tokenizer:
+        tok, tok_manifest = load_tokenizer(Path(root) / TOKENIZER)
+        model, info = load_policy_model(folder, tok, tok_manifest["content_hash"])
+    else:
+        model, info = load_policy_model(folder)
     return model, {**info, "checkpoint": BEST}
 
 
-def _step_metrics(run: Path, step: int, model: VQBeT, cfg: RunConfig) -> dict[str, Any]:
+def load_policy_folder(root: Path) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """The final policy of a run or policy folder (`policy/`, and `tokenizer/` for VQ-BeT)."""
+    if not (Path(root) / POLICY / "manifest.json").exists():
+        raise ArtifactError(f"{root}: has no trained policy (no {POLICY}/manifest.json)")
+    if not saved_method(Path(root) / POLICY).needs_tokenizer:
+        return load_policy_model(Path(root) / POLICY)
+    if not (Path(root) / TOKENIZER / "manifest.json").exists():
+        raise ArtifactError(f"{root}: has no tokenizer (no {TOKENIZER}/manifest.json)")
+    tok, tok_manifest = load_tokenizer(Path(root) / TOKENIZER)
+    return load_policy_model(Path(root) / POLICY, tok, tok_manifest["content_hash"])
+
+
+def _step_metrics(run: Path, step: int, model: torch.nn.Module, cfg: RunConfig) -> dict[str, Any]:
     """The metrics.json of a policy whose training stopped at `step` (its log line as final)."""
     log = Path(run) / POLICY / "log.jsonl"
     rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
@@ -467,9 +560,9 @@ def write_step_policy(
     run: Path,
     step: int,
     folder: Path,
-    model: VQBeT,
+    model: torch.nn.Module,
     demos: Demonstrations,
-    tokenizer_hash: str,
+    tokenizer_hash: str | None,
     cfg: RunConfig,
     evaluation: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -501,13 +594,9 @@ def save_checkpoint_policy(run: Path, step: int | str, folder: Path) -> dict[str
         return json.loads((Path(folder) / "metrics.json").read_text())
     model, _ = load_checkpoint_model(run, int(step))
     cfg = load_run_config(run)
-    tok_manifest = read_manifest(Path(run) / TOKENIZER, "tokenizer")
+    tok_hash = None
+    if get_method(cfg.method).needs_tokenizer:
+        tok_hash = read_manifest(Path(run) / TOKENIZER, "tokenizer")["content_hash"]
     return write_step_policy(
-        run,
-        int(step),
-        folder,
-        model,
-        load_demonstrations(cfg.data),
-        tok_manifest["content_hash"],
-        cfg,
+        run, int(step), folder, model, load_demonstrations(cfg.data), tok_hash, cfg
     )

@@ -1,0 +1,71 @@
+"""Behaviour cloning: an MLP from the flattened observation window to the action chunk."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vqbet_cli.config import BCConfig
+from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.normalize import Normalizer
+
+
+def mlp(inp: int, hidden: int, out: int, layers: int, dropout: float = 0.0) -> nn.Sequential:
+    """`layers` hidden layers of width `hidden` with GELU, then a linear output."""
+    modules: list[nn.Module] = []
+    width = inp
+    for _ in range(layers):
+        modules += [nn.Linear(width, hidden), nn.GELU()]
+        if dropout:
+            modules.append(nn.Dropout(dropout))
+        width = hidden
+    modules.append(nn.Linear(width, out))
+    return nn.Sequential(*modules)
+
+
+class BCPolicy(WindowChunkModel):
+    """Deterministic regression of the normalised chunk (MSE); it draws no random numbers."""
+
+    def __init__(self, cfg: BCConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        self.cfg, self.obs_dim = cfg, obs_dim
+        self._action_dim = action_dim
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.action_normalizer = Normalizer(action_dim)
+        self.net = mlp(
+            cfg.obs_window * obs_dim, cfg.hidden, cfg.chunk * action_dim, cfg.layers, cfg.dropout
+        )
+
+    # The policy-model interface `Policy` runs.
+    @property
+    def action_dim(self) -> int:
+        return self._action_dim
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Normalised flat chunks (B, n*A) for observation windows (B, h, O) in env units."""
+        return self.net(self.obs_normalizer(obs).flatten(1))
+
+    def loss(
+        self, obs: torch.Tensor, chunks: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """MSE to the chunk starting at the window's last step, for obs (B, h, O) and each
+        position's action chunk (B, h, n, A) (only the last position's is used)."""
+        target = self.action_normalizer(chunks[:, -1]).flatten(1)
+        loss = F.mse_loss(self(obs), target)
+        value = float(loss.detach())
+        return loss, {"mse": value, "loss": value}
+
+    @torch.no_grad()
+    def predict(
+        self,
+        obs: torch.Tensor,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        uniforms: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action chunks (B, n, A) in environment units and empty codes (B, 0); the sampling
+        arguments are accepted for the common interface and ignored."""
+        flat = self(obs)
+        chunks = self.action_normalizer.inverse(flat.view(len(obs), self.chunk, self.action_dim))
+        return chunks, torch.zeros(len(obs), 0, dtype=torch.long, device=obs.device)

@@ -1,0 +1,160 @@
+"""Behavior Transformer (BeT): k-means action bins, a GPT, bin classification and offsets.
+
+The chunk of every window position is assigned to its nearest bin centre; the GPT's
+features give a focal-loss classification over the bins and, per bin, the residual from
+that centre to the chunk. At inference a bin is drawn and its predicted offset added.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from vqbet_cli.config import BeTConfig
+from vqbet_cli.errors import DataError
+from vqbet_cli.models.baselines.bc import mlp
+from vqbet_cli.models.gpt import GPT
+from vqbet_cli.models.heads import focal_loss
+from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.normalize import Normalizer
+
+
+def _sq_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Squared distances (N, k) between rows of points (N, D) and centres (k, D)."""
+    return (points**2).sum(1)[:, None] - 2.0 * points @ centres.T + (centres**2).sum(1)[None, :]
+
+
+def kmeans(points: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
+    """Centres (k, D) of points (N, D) by k-means++ seeding and Lloyd iterations.
+
+    Stops when the assignments no longer change, so each centre is then the mean of the
+    points nearest to it. An emptied cluster is moved to the point farthest from its centre.
+    """
+    x = np.asarray(points, dtype=np.float64)
+    if len(x) < k:
+        raise DataError(f"BeT needs at least {k} training chunks for {k} bins, got {len(x)}")
+    rng = np.random.default_rng(seed)
+    centres = np.empty((k, x.shape[1]))
+    centres[0] = x[rng.integers(len(x))]
+    closest = _sq_distances(x, centres[:1]).min(1)
+    for i in range(1, k):
+        total = closest.sum()
+        pick = rng.choice(len(x), p=closest / total) if total > 0 else rng.integers(len(x))
+        centres[i] = x[pick]
+        closest = np.minimum(closest, _sq_distances(x, centres[i : i + 1])[:, 0])
+    assign = np.full(len(x), -1)
+    for _ in range(iters):
+        dist = _sq_distances(x, centres)
+        new = dist.argmin(1)
+        if np.array_equal(new, assign):
+            break
+        assign = new
+        for c in range(k):
+            members = assign == c
+            if members.any():
+                centres[c] = x[members].mean(0)
+            else:
+                far = int(dist[np.arange(len(x)), assign].argmax())
+                centres[c], assign[far] = x[far], c
+    return centres
+
+
+class BeTPolicy(WindowChunkModel):
+    """BeT over observation windows; one uniform number per row picks the bin."""
+
+    def __init__(self, cfg: BeTConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        self.cfg, self.obs_dim = cfg, obs_dim
+        self._action_dim = action_dim
+        flat = cfg.chunk * action_dim
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.action_normalizer = Normalizer(action_dim)
+        # Bin centres in normalised flat-chunk units: a buffer, saved with the weights.
+        self.register_buffer("centres", torch.zeros(cfg.bins, flat))
+        self.gpt = GPT(obs_dim, cfg.obs_window, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
+        self.bin_head = mlp(cfg.n_embd, cfg.head_hidden, cfg.bins, 2)
+        self.offset_head = mlp(cfg.n_embd, cfg.head_hidden, cfg.bins * flat, 2)
+
+    # The policy-model interface `Policy` runs.
+    @property
+    def action_dim(self) -> int:
+        return self._action_dim
+
+    @property
+    def random_numbers(self) -> int:
+        return 1
+
+    def fit_bins(self, chunks: np.ndarray) -> None:
+        """Set the bin centres by k-means on training chunks (N, n, A) in environment units
+        (the action normaliser must be fitted first)."""
+        flat = self.action_normalizer(torch.from_numpy(np.asarray(chunks, np.float32)))
+        centres = kmeans(
+            flat.flatten(1).double().numpy(),
+            self.cfg.bins,
+            self.cfg.kmeans_iters,
+            self.cfg.kmeans_seed,
+        )
+        self.centres.copy_(torch.from_numpy(centres))
+
+    def assign(self, flat: torch.Tensor) -> torch.Tensor:
+        """The nearest bin (N,) of normalised flat chunks (N, n*A)."""
+        return torch.cdist(flat, self.centres.to(flat.dtype)).argmin(-1)
+
+    def _heads(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bin logits (N, k) and every bin's offset (N, k, n*A) for features (N, C)."""
+        offsets = self.offset_head(feats).view(len(feats), self.cfg.bins, -1)
+        return self.bin_head(feats), offsets
+
+    def loss(
+        self, obs: torch.Tensor, chunks: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A)."""
+        feats = self.gpt(self.obs_normalizer(obs)).flatten(0, 1)  # (B*h, C)
+        target = self.action_normalizer(chunks.flatten(0, 1)).flatten(1)  # (B*h, n*A)
+        bins = self.assign(target)
+        logits, offsets = self._heads(feats)
+        bin_loss = focal_loss(logits, bins, self.cfg.focal_gamma)
+        offset = offsets[torch.arange(len(bins), device=bins.device), bins]
+        offset_loss = F.mse_loss(self.centres[bins] + offset, target)
+        loss = bin_loss + self.cfg.offset_weight * offset_loss
+        with torch.no_grad():
+            accuracy = float((logits.argmax(-1) == bins).float().mean())
+        metrics = {
+            "bin_focal": float(bin_loss.detach()),
+            "bin_acc": accuracy,
+            "offset_mse": float(offset_loss.detach()),
+            "loss": float(loss.detach()),
+        }
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict(
+        self,
+        obs: torch.Tensor,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        uniforms: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action chunks (B, n, A) in environment units and their bins (B, 1), from the last
+        position of observation windows (B, h, O).
+
+        Temperature 0 takes the most likely bin. With `uniforms` (B, 1) in [0, 1) a row's
+        bin is the inverse CDF of its distribution at its number, so it depends on that row
+        alone; otherwise `generator` feeds torch.multinomial.
+        """
+        feats = self.gpt(self.obs_normalizer(obs))[:, -1]
+        logits, offsets = self._heads(feats)
+        if temperature <= 0:
+            bins = logits.argmax(-1)
+        else:
+            probs = F.softmax(logits / temperature, dim=-1)
+            if uniforms is not None:
+                below = probs.cumsum(-1) <= uniforms[:, :1].to(probs.dtype)
+                bins = below.sum(-1).clamp(max=self.cfg.bins - 1)
+            else:
+                bins = torch.multinomial(probs, 1, generator=generator).squeeze(1)
+        rows = torch.arange(len(bins), device=bins.device)
+        flat = self.centres.to(feats.dtype)[bins] + offsets[rows, bins]
+        chunks = self.action_normalizer.inverse(flat.view(len(obs), self.chunk, self.action_dim))
+        return chunks, bins[:, None]

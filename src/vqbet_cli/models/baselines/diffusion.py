@@ -1,0 +1,317 @@
+"""Diffusion Policy (Chi et al. 2023): denoise an action chunk conditioned on the obs window.
+
+Two noise predictors: "conv", a 1D temporal convolution U-Net whose residual blocks are
+FiLM-modulated by the diffusion step and the flattened observation window, and
+"transformer", a small transformer decoder over the noisy action tokens that cross-attends
+to one token for the diffusion step and one per observation. Both use group or layer norm
+only, so a row's prediction never depends on the rest of its batch.
+
+Sampling: the Gaussian noise of a prediction comes from per-row uniforms through the
+inverse normal CDF (see `DiffusionPolicy.predict`), the same contract as VQ-BeT's codes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vqbet_cli.errors import UsageError
+from vqbet_cli.models.baselines.schedulers import BETA_SCHEDULES, NoiseSchedule, make_betas
+from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.normalize import Normalizer
+
+BACKBONES = ("conv", "transformer")
+SCHEDULERS = ("ddim", "ddpm")
+
+
+@dataclass
+class DiffusionConfig:
+    obs_window: int = 2
+    chunk: int = 8  # predicted action chunk length n
+    backbone: str = "conv"  # "conv" (FiLM temporal U-Net) or "transformer" (cross-attention)
+    train_steps: int = 100  # diffusion steps of training (DDPM)
+    inference_steps: int = 10  # DDIM steps at inference (DDPM always uses all train_steps)
+    scheduler: str = "ddim"  # "ddim" (deterministic, eta = 0) or "ddpm" (ancestral)
+    hidden: int = 256  # channels of the U-Net / width of the transformer
+    beta_schedule: str = "squaredcos"  # or "linear" (beta_start .. beta_end)
+    beta_start: float = 1e-4
+    beta_end: float = 0.02
+    # Predicted clean chunks are clipped to +-clip_sample (normalised units); 0 = no clipping.
+    # Actions are standardised (not scaled to [-1, 1] as in the paper), hence a wide bound.
+    clip_sample: float = 5.0
+    # conv: U-Net levels (the chunk is halved between levels), kernel size, norm groups.
+    levels: int = 2
+    kernel: int = 5
+    groups: int = 8
+    # transformer: decoder layers and attention heads.
+    n_layer: int = 4
+    n_head: int = 4
+    dropout: float = 0.0
+
+    def validate(self) -> None:
+        """Raise UsageError on values the model cannot be built or run with."""
+        if self.backbone not in BACKBONES:
+            raise UsageError(f"diffusion backbone must be one of {', '.join(BACKBONES)}")
+        if self.scheduler not in SCHEDULERS:
+            raise UsageError(f"diffusion scheduler must be one of {', '.join(SCHEDULERS)}")
+        if self.beta_schedule not in BETA_SCHEDULES:
+            raise UsageError(f"beta schedule must be one of {', '.join(BETA_SCHEDULES)}")
+        for name in ("obs_window", "chunk", "train_steps", "inference_steps", "hidden"):
+            if getattr(self, name) < 1:
+                raise UsageError(f"diffusion {name} must be >= 1")
+        if self.inference_steps > self.train_steps:
+            raise UsageError("diffusion inference_steps must be <= train_steps")
+        if not 0 < self.beta_start <= self.beta_end < 1:
+            raise UsageError("diffusion betas need 0 < beta_start <= beta_end < 1")
+        if self.clip_sample < 0:
+            raise UsageError("diffusion clip_sample must be >= 0 (0 = no clipping)")
+        if not 0 <= self.dropout < 1:
+            raise UsageError("diffusion dropout must be in [0, 1)")
+        if self.backbone == "conv":
+            if self.levels < 1 or self.kernel < 1 or self.kernel % 2 == 0:
+                raise UsageError("diffusion conv needs levels >= 1 and an odd kernel")
+            if self.groups < 1 or self.hidden % self.groups:
+                raise UsageError("diffusion hidden must be a multiple of groups")
+        else:
+            if self.n_layer < 1 or self.n_head < 1 or self.hidden % self.n_head:
+                raise UsageError("diffusion hidden must be a multiple of n_head (n_layer >= 1)")
+            if self.hidden % 2:
+                raise UsageError("diffusion hidden must be even")
+
+
+def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal embeddings (B, dim) of diffusion steps t (B,), in t's dtype."""
+    half = dim // 2
+    scale = math.log(10000) / max(half - 1, 1)
+    freqs = torch.exp(-scale * torch.arange(half, device=t.device, dtype=t.dtype))
+    angles = t[:, None] * freqs[None]
+    emb = torch.cat([angles.sin(), angles.cos()], dim=-1)
+    return F.pad(emb, (0, dim - 2 * half))
+
+
+class StepEncoder(nn.Module):
+    """Diffusion step -> a learned vector (sinusoidal features, then an MLP)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.dim = dim
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.Mish(), nn.Linear(4 * dim, dim))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        return self.mlp(timestep_embedding(t, self.dim))
+
+
+class ConvBlock(nn.Sequential):
+    """Conv1d -> GroupNorm -> Mish, keeping the length."""
+
+    def __init__(self, c_in: int, c_out: int, kernel: int, groups: int) -> None:
+        super().__init__(
+            nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2),
+            nn.GroupNorm(groups, c_out),
+            nn.Mish(),
+        )
+
+
+class FiLMResBlock(nn.Module):
+    """Two conv blocks; the condition scales and shifts the first one's channels (FiLM)."""
+
+    def __init__(self, c_in: int, c_out: int, cond_dim: int, kernel: int, groups: int) -> None:
+        super().__init__()
+        self.conv1 = ConvBlock(c_in, c_out, kernel, groups)
+        self.conv2 = ConvBlock(c_out, c_out, kernel, groups)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * c_out))
+        self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.film(cond)[..., None].chunk(2, dim=1)
+        h = self.conv1(x) * (1 + scale) + shift
+        return self.conv2(h) + self.skip(x)
+
+
+class ConvUNet(nn.Module):
+    """Chi et al.'s temporal U-Net with `levels` resolutions of `hidden` channels."""
+
+    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int) -> None:
+        super().__init__()
+        c, k, g = cfg.hidden, cfg.kernel, cfg.groups
+        self.step = StepEncoder(c)
+        cond = c + cfg.obs_window * obs_dim
+        self.stride = 2 ** (cfg.levels - 1)
+        self.down = nn.ModuleList()
+        for level in range(cfg.levels):
+            c_in = action_dim if level == 0 else c
+            last = level == cfg.levels - 1
+            self.down.append(
+                nn.ModuleList(
+                    [
+                        FiLMResBlock(c_in, c, cond, k, g),
+                        FiLMResBlock(c, c, cond, k, g),
+                        nn.Identity() if last else nn.Conv1d(c, c, 3, stride=2, padding=1),
+                    ]
+                )
+            )
+        self.mid = nn.ModuleList([FiLMResBlock(c, c, cond, k, g) for _ in range(2)])
+        self.up = nn.ModuleList(
+            nn.ModuleList(
+                [
+                    FiLMResBlock(2 * c, c, cond, k, g),
+                    FiLMResBlock(c, c, cond, k, g),
+                    nn.ConvTranspose1d(c, c, 4, stride=2, padding=1),
+                ]
+            )
+            for _ in range(cfg.levels - 1)
+        )
+        self.out = nn.Sequential(ConvBlock(c, c, k, g), nn.Conv1d(c, action_dim, 1))
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Predicted noise (B, n, A) for noisy chunks x (B, n, A) at steps t (B,), given
+        normalised observation windows (B, h, O)."""
+        n = x.shape[1]
+        cond = torch.cat([self.step(t), obs.flatten(1)], dim=-1)
+        # Pad the chunk to a multiple of the total downsampling, crop at the end.
+        h = F.pad(x.transpose(1, 2), (0, -n % self.stride))
+        skips = []
+        for block1, block2, downsample in self.down:
+            h = block2(block1(h, cond), cond)
+            skips.append(h)
+            h = downsample(h)
+        for block in self.mid:
+            h = block(h, cond)
+        skips.pop()  # the lowest level's skip is h itself
+        for block1, block2, upsample in self.up:
+            h = upsample(h)
+            h = block2(block1(torch.cat([h, skips.pop()], dim=1), cond), cond)
+        return self.out(h)[..., :n].transpose(1, 2)
+
+
+class TransformerDenoiser(nn.Module):
+    """Action tokens (self-attention) cross-attending to [step token, obs tokens]."""
+
+    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int) -> None:
+        super().__init__()
+        d = cfg.hidden
+        self.step = StepEncoder(d)
+        self.action_in = nn.Linear(action_dim, d)
+        self.obs_in = nn.Linear(obs_dim, d)
+        self.action_pos = nn.Parameter(torch.zeros(1, cfg.chunk, d))
+        self.cond_pos = nn.Parameter(torch.zeros(1, 1 + cfg.obs_window, d))
+        nn.init.normal_(self.action_pos, std=0.02)
+        nn.init.normal_(self.cond_pos, std=0.02)
+        self.cond_mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.Mish(), nn.Linear(4 * d, d))
+        layer = nn.TransformerDecoderLayer(
+            d, cfg.n_head, 4 * d, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
+        self.decoder = nn.TransformerDecoder(layer, cfg.n_layer)
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, action_dim)
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Predicted noise (B, n, A); same arguments as ConvUNet.forward."""
+        cond = torch.cat([self.step(t)[:, None], self.obs_in(obs)], dim=1) + self.cond_pos
+        memory = self.cond_mlp(cond)
+        tokens = self.action_in(x) + self.action_pos
+        return self.head(self.norm(self.decoder(tokens, memory)))
+
+
+class DiffusionPolicy(WindowChunkModel):
+    """Diffusion Policy with the policy-model interface `Policy` runs (see VQBeT)."""
+
+    def __init__(self, cfg: DiffusionConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        cfg.validate()
+        self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
+        self.obs_normalizer = Normalizer(obs_dim)
+        self.action_normalizer = Normalizer(action_dim)
+        net = ConvUNet if cfg.backbone == "conv" else TransformerDenoiser
+        self.net = net(cfg, action_dim, obs_dim)
+        betas = make_betas(cfg.beta_schedule, cfg.train_steps, cfg.beta_start, cfg.beta_end)
+        self.schedule = NoiseSchedule(betas, cfg.clip_sample)
+
+    @property
+    def denoising_steps(self) -> int:
+        """Network evaluations per prediction."""
+        return len(self.schedule.timesteps(self.cfg.scheduler, self.cfg.inference_steps))
+
+    @property
+    def random_numbers(self) -> int:
+        """Uniforms one prediction of one row consumes: the initial noise, plus DDPM's
+        per-step noise (one block per step; the last step's block is drawn but unused)."""
+        block = self.cfg.chunk * self.action_dim
+        return block if self.cfg.scheduler == "ddim" else (self.denoising_steps + 1) * block
+
+    def loss(
+        self, obs: torch.Tensor, chunks: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Noise-prediction MSE at a random step for windows obs (B, h, O) and each
+        position's chunk (B, h, n, A); only the last position's chunk is denoised."""
+        x0 = self.action_normalizer(chunks[:, -1])
+        cond = self.obs_normalizer(obs)
+        t = torch.randint(0, self.cfg.train_steps, (x0.shape[0],), device=x0.device)
+        noise = torch.randn_like(x0)
+        noisy = self.schedule.add_noise(x0, noise, t)
+        mse = F.mse_loss(self.net(noisy, t.to(x0.dtype), cond), noise)
+        value = float(mse.detach())
+        return mse, {"loss": value, "mse": value}
+
+    def _noise(
+        self,
+        like: torch.Tensor,
+        blocks: int,
+        generator: torch.Generator | None,
+        uniforms: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """Standard normals (blocks, B, n, A): from the uniforms via the inverse normal CDF,
+        else from the generator."""
+        batch = like.shape[0]
+        shape = (batch, blocks, self.cfg.chunk, self.action_dim)
+        if uniforms is None:
+            z = torch.randn(shape, generator=generator, device=like.device, dtype=like.dtype)
+        else:
+            if uniforms.shape != (batch, self.random_numbers):
+                raise UsageError(
+                    f"expected uniforms of shape ({batch}, {self.random_numbers}),"
+                    f" got {tuple(uniforms.shape)}"
+                )
+            u = uniforms.to(like.device, like.dtype)
+            eps = torch.finfo(u.dtype).eps  # keeps ndtri finite
+            z = torch.special.ndtri(u.clamp(eps, 1 - eps))[:, : math.prod(shape[1:])]
+            z = z.reshape(shape)
+        return z.transpose(0, 1)
+
+    @torch.no_grad()
+    def predict(
+        self,
+        obs: torch.Tensor,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        uniforms: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Action chunks (B, n, A) in environment units for observation windows (B, h, O),
+        and an empty (B, 0) code tensor (this model has no codes).
+
+        `uniforms` (B, random_numbers) in [0, 1): row i's noise is the inverse normal CDF of
+        row i's numbers (first chunk*A the initial noise, then one block per DDPM step), so
+        a row's result depends only on its own numbers. Without them, noise comes from
+        `generator` (or torch's global one). `temperature` scales all noise: 1 is the
+        trained distribution, 0 denoises from zero noise (deterministic, uniforms ignored).
+        """
+        cond = self.obs_normalizer(obs)
+        cfg, schedule = self.cfg, self.schedule
+        steps = schedule.timesteps(cfg.scheduler, cfg.inference_steps)
+        blocks = 1 if cfg.scheduler == "ddim" else len(steps) + 1
+        noise = self._noise(obs, blocks, generator, uniforms) * temperature
+        x = noise[0]
+        for i, t in enumerate(steps):
+            t_batch = torch.full((obs.shape[0],), t, device=obs.device, dtype=obs.dtype)
+            eps = self.net(x, t_batch, cond)
+            if cfg.scheduler == "ddim":
+                t_prev = steps[i + 1] if i + 1 < len(steps) else -1
+                x = schedule.ddim_step(eps, t, t_prev, x)
+            else:
+                x = schedule.ddpm_step(eps, t, x, noise[i + 1])
+        codes = torch.zeros((obs.shape[0], 0), dtype=torch.long, device=obs.device)
+        return self.action_normalizer.inverse(x), codes
