@@ -24,7 +24,6 @@ TOP_LEVEL = [
 ]
 NOT_AVAILABLE = [
     ["ablate"],
-    ["benchmark"],
     ["deploy", "--robot", "stretch"],
 ]
 

@@ -2,15 +2,26 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+from vqbet_cli.cli.common import err, out, print_json
 
-HELP = f"""Measure per-step latency, batch throughput, training speed and memory of each method.
+HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
 
-{NOT_YET} Command-line start-up is measured by benchmarks/cli_startup.py.
+All methods are measured in this one process, at the observation window, chunk and
+observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). The other
+methods are built untrained at those shapes: their speed does not depend on their weights.
+Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up);
+throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
+batches of 256 random windows, run in a child process whose added peak memory is reported.
+For GPT-based methods the bare forward pass of the GPT is timed too, in blocks alternating
+with act() (gpt_forward_ms_p50).
 
-Example: vqbet benchmark --methods vqbet,bc --device cpu --json"""
+Command-line start-up is measured by benchmarks/cli_startup.py.
+
+Example: vqbet benchmark --policy zoo:pusht --methods vqbet,bc,diffusion-t --threads 2 --json"""
 
 
 def register(app: typer.Typer) -> None:
@@ -18,10 +29,108 @@ def register(app: typer.Typer) -> None:
 
 
 def benchmark(
-    policy: str = typer.Option(None, "--policy", help="Run directory or zoo name."),
-    methods: str = typer.Option("vqbet", "--methods", help="Comma-separated methods."),
+    policy: str = typer.Option("zoo:pusht", "--policy", help="Run directory or zoo name."),
+    methods: str = typer.Option(
+        "vqbet,bet,bc,diffusion-c,diffusion-t", "--methods", help="Comma-separated methods."
+    ),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, mps or auto."),
-    threads: int = typer.Option(None, "--threads", help="torch threads."),
+    threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
+    diffusion_steps: int = typer.Option(
+        10, "--diffusion-steps", help="DDIM steps of the diffusion policies at inference."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    raise not_available("benchmark", "model benchmarks come with the models in a later release")
+    import torch
+
+    from vqbet_cli.bench.measure import inference_speed, parameter_count, training_speed
+    from vqbet_cli.bench.subjects import baseline_policy
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.methods import get_method
+    from vqbet_cli.models.policy import load_policy
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    for name in names:
+        get_method(name)
+    if "vqbet" not in names:
+        names.insert(0, "vqbet")  # the yardstick of every ratio
+    if diffusion_steps < 1:
+        raise UsageError("--diffusion-steps must be >= 1")
+    if threads is not None:
+        if threads < 1:
+            raise UsageError("--threads must be >= 1")
+        torch.set_num_threads(threads)
+    reference = load_policy(policy, device=device)
+    results: dict[str, dict[str, Any]] = {}
+    for name in names:
+        err.print(f"measuring {name}", highlight=False)
+        subject = (
+            reference
+            if name == "vqbet"
+            else baseline_policy(name, reference, device, diffusion_steps)
+        )
+        row: dict[str, Any] = {"params": parameter_count(subject.model)}
+        row.update(inference_speed(subject))
+        if "gpt_forward_ms_p50" in row:
+            row["act_over_gpt_forward"] = row["latency_ms_p50"] / row["gpt_forward_ms_p50"]
+        row.update(training_speed(str(policy), name, device, threads, diffusion_steps))
+        results[name] = row
+    base = results["vqbet"]
+    for row in results.values():
+        row["latency_ratio_to_vqbet"] = row["latency_ms_p50"] / base["latency_ms_p50"]
+    report = {
+        "policy": str(policy),
+        "shapes": {
+            "obs_dim": reference.obs_dim,
+            "action_dim": reference.action_dim,
+            "obs_window": reference.obs_window,
+            "chunk": reference.chunk,
+        },
+        "device": str(reference.device),
+        "threads": torch.get_num_threads(),
+        "diffusion_steps": diffusion_steps,
+        "methods": results,
+    }
+    if as_json:
+        print_json(report)
+        return
+    _print_table(report)
+
+
+def _print_table(report: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    shapes = report["shapes"]
+    table = Table(
+        "method",
+        "params",
+        "act p50 ms",
+        "act p99 ms",
+        "x vqbet",
+        "batch-64 actions/s",
+        "train samples/s",
+        "train peak MB",
+        title=(
+            f"{report['policy']} shapes (obs {shapes['obs_dim']} x {shapes['obs_window']},"
+            f" chunk {shapes['chunk']} x {shapes['action_dim']}), {report['device']},"
+            f" {report['threads']} threads"
+        ),
+    )
+    for name, row in report["methods"].items():
+        table.add_row(
+            name,
+            f"{row['params']:,}",
+            f"{row['latency_ms_p50']:.2f}",
+            f"{row['latency_ms_p99']:.2f}",
+            f"{row['latency_ratio_to_vqbet']:.1f}",
+            f"{row['batch64_actions_per_s']:,.0f}",
+            f"{row['train_samples_per_s']:,.0f}",
+            f"{row['train_peak_mb']:.0f}",
+        )
+    out.print(table)
+    vq = report["methods"]["vqbet"]
+    if "gpt_forward_ms_p50" in vq:
+        out.print(
+            f"vqbet: bare GPT forward p50 {vq['gpt_forward_ms_p50']:.2f} ms; whole act()"
+            f" {vq['act_over_gpt_forward']:.2f}x of it",
+            highlight=False,
+        )

@@ -142,10 +142,23 @@ class _SampledPredict(nn.Module):
         self.model = model
         # The tokenizer is not a submodule of the model; here it must be one to be traced.
         self.tokenizer = model.tokenizer
+        # There are only K^L code combinations: their decoded chunks are computed once, and
+        # a prediction looks its one up instead of running the decoder.
+        k, layers = model.tokenizer.cfg.codebook_size, model.tokenizer.cfg.layers
+        grids = torch.meshgrid(*[torch.arange(k)] * layers, indexing="ij")
+        combos = torch.stack([g.reshape(-1) for g in grids], dim=1)
+        with torch.no_grad():
+            table = model.tokenizer.decode(combos.to(model.obs_normalizer.mean.device))
+        self.register_buffer("decoded", table)
+        self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1))
 
     def forward(
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        feats = self.model.features(obs)[:, -1]
-        codes = self.model.code_heads.sample(feats, temperature, uniforms=uniforms)
-        return self.model._chunks_of(feats, codes), codes
+        model = self.model
+        feats = model.features(obs)[:, -1]
+        codes = model.code_heads.sample(feats, temperature, uniforms=uniforms)
+        flat = self.decoded[(codes * self.place).sum(-1)]
+        if model.offset_head is not None:
+            flat = flat + model.offset_head(feats, codes)
+        return self.tokenizer.to_actions(flat), codes

@@ -1,0 +1,1 @@
+"""Speed and memory measurements of policy models (`vqbet benchmark`)."""

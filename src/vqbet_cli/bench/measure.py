@@ -1,0 +1,207 @@
+"""Speed and memory of one policy model: what `vqbet benchmark` reports for each method.
+
+Latency is the whole `Policy.act()` at batch 1 (history, normalisation, network, sampling,
+decoding, chunk averaging), timed call by call after a warm-up; throughput is `act_batch`
+at batch 64; training speed is forward, backward and an AdamW step on batches of random
+windows, run in a child process so that its peak memory can be read on its own.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import resource
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from vqbet_cli.evaluate.stats import latency_summary
+
+WARMUP = 50
+LATENCY_CALLS = 500
+BLOCKS = 10  # act() and the bare forward alternate in this many blocks
+BATCH = 64
+BATCH_CALLS = 50
+TRAIN_BATCH = 256
+TRAIN_STEPS = 20
+
+
+def time_calls(call: Callable[[], Any], calls: int, warmup: int = WARMUP) -> list[float]:
+    """Seconds of each of `calls` calls of `call`, after `warmup` untimed ones."""
+    for _ in range(warmup):
+        call()
+    seconds = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        call()
+        seconds.append(time.perf_counter() - start)
+    return seconds
+
+
+def observations(obs_dim: int, count: int, scale: np.ndarray | None = None) -> np.ndarray:
+    """A fixed sequence of plausible observations: the model's own normaliser statistics
+    when it has them, so the network sees values in its usual range."""
+    rng = np.random.default_rng(0)
+    noise = rng.standard_normal((count, obs_dim))
+    if scale is None:
+        return noise.astype(np.float32)
+    mean, std = scale
+    return (mean + std * noise).astype(np.float32)
+
+
+def _obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
+    norm = getattr(model, "obs_normalizer", None)
+    if norm is None:
+        return None
+    return norm.mean.detach().double().cpu().numpy(), norm.std.detach().double().cpu().numpy()
+
+
+def inference_speed(policy: Any) -> dict[str, float]:
+    """`act()` latency at batch 1 (p50, p99 in ms) and `act_batch` actions/s at batch 64.
+
+    For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
+    as the policy runs it (same dtype; traced and frozen like the policy's own sampling
+    graph when that is on): the yardstick of how much the rest of `act()` costs. The two
+    are timed in alternating blocks, so that a load spike on a shared machine hits both."""
+    scale = _obs_scale(policy.model)
+    stream = observations(policy.obs_dim, WARMUP + LATENCY_CALLS, scale)
+    position = itertools.count()
+    policy.reset(1)
+
+    def one() -> None:
+        policy.act(stream[next(position) % len(stream)])
+
+    forward = _gpt_forward_call(policy, scale)
+    act_seconds: list[float] = []
+    forward_seconds: list[float] = []
+    block = max(1, LATENCY_CALLS // BLOCKS)
+    with torch.inference_mode():
+        for index in range(BLOCKS):
+            warmup = WARMUP if index == 0 else 0
+            act_seconds += time_calls(one, block, warmup)
+            if forward is not None:
+                forward_seconds += time_calls(forward, block, warmup)
+    result = latency_summary(act_seconds)
+    if forward_seconds:
+        result["gpt_forward_ms_p50"] = latency_summary(forward_seconds)["latency_ms_p50"]
+    batch = observations(policy.obs_dim, BATCH, scale)
+    policy.reset(BATCH)
+    seconds = time_calls(lambda: policy.act_batch(batch), BATCH_CALLS, warmup=5)
+    result["batch64_actions_per_s"] = BATCH / float(np.median(seconds))
+    return result
+
+
+def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
+    gpt = getattr(policy.model, "gpt", None)
+    if gpt is None:
+        return None
+    window = observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
+    with torch.inference_mode():
+        normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
+        runner: Any = gpt
+        if policy.fast:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # tracer chatter about constants
+                runner = torch.jit.freeze(torch.jit.trace(gpt.eval(), (normalised,)))
+    return lambda: runner(normalised)
+
+
+def training_speed(
+    policy_path: str, method: str, device: str, threads: int | None, diffusion_steps: int
+) -> dict[str, float]:
+    """Training samples/s and the peak resident memory training adds (MB), measured in a
+    fresh child process that builds the same model (on CUDA: torch's peak allocation).
+
+    A child started from scratch, not forked: forking after torch has started its thread
+    pool can deadlock the child."""
+    import json
+    import subprocess
+    import sys
+
+    args = [policy_path, method, device, str(threads or 0), str(diffusion_steps)]
+    done = subprocess.run(
+        [sys.executable, "-m", "vqbet_cli.bench.measure", *args],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"the training measurement of {method} failed: {last}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _measure_training_here(
+    policy_path: str, method: str, device: str, threads: int, diffusion_steps: int
+) -> dict[str, float]:
+    from vqbet_cli.bench.subjects import subject_policy
+
+    if threads:
+        torch.set_num_threads(threads)
+    policy = subject_policy(policy_path, method, device, diffusion_steps)
+    if policy.device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(policy.device)
+        samples_per_s = _train_steps(policy.model, policy.device)
+        peak_mb = torch.cuda.max_memory_allocated(policy.device) / 2**20
+    else:
+        start_kb = _resident_kb()
+        samples_per_s = _train_steps(policy.model, policy.device)
+        peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        peak_mb = max(0.0, peak_kb - start_kb) / 1024
+    return {"train_samples_per_s": samples_per_s, "train_peak_mb": peak_mb}
+
+
+def _resident_kb() -> float:
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1])
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+def _train_steps(model: torch.nn.Module, device: torch.device) -> float:
+    """Samples/s of forward + backward + AdamW over random windows of the model's shapes."""
+    model = copy.deepcopy(model).to(device, torch.float32).train()
+    for module in getattr(model, "inference_modules", list)():
+        module.to(device, torch.float32)
+    generator = torch.Generator().manual_seed(0)
+    h, n, a = model.obs_window, model.chunk, model.action_dim
+    obs = torch.randn(TRAIN_BATCH, h, model.obs_dim, generator=generator).to(device)
+    chunks = torch.randn(TRAIN_BATCH, h, n, a, generator=generator).to(device)
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(params, lr=1e-4)
+
+    def step() -> None:
+        optimizer.zero_grad(set_to_none=True)
+        loss, _ = model.loss(obs, chunks)
+        loss.backward()
+        optimizer.step()
+
+    for _ in range(3):
+        step()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    start = time.perf_counter()
+    for _ in range(TRAIN_STEPS):
+        step()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return TRAIN_STEPS * TRAIN_BATCH / (time.perf_counter() - start)
+
+
+def parameter_count(model: torch.nn.Module) -> int:
+    """Trainable and frozen parameters of the model and the modules inference uses."""
+    modules = [model, *getattr(model, "inference_modules", list)()]
+    return sum(p.numel() for module in modules for p in module.parameters())
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    path, name, dev, n_threads, steps = sys.argv[1:6]
+    print(json.dumps(_measure_training_here(path, name, dev, int(n_threads), int(steps))))

@@ -1,0 +1,49 @@
+"""`vqbet benchmark`: every method measured at the policy's shapes, as JSON."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -> None:
+    from vqbet_cli.bench import measure
+
+    # Fewer calls keep the test short; the training child runs its usual few steps.
+    monkeypatch.setattr(measure, "LATENCY_CALLS", 30)
+    monkeypatch.setattr(measure, "WARMUP", 5)
+    monkeypatch.setattr(measure, "BATCH_CALLS", 3)
+    result = cli(
+        "benchmark", "--policy", "zoo:blockpush", "--methods", "bc,bet", "--threads", "1", "--json"
+    )
+    assert result.code == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert list(report["methods"]) == ["vqbet", "bc", "bet"]  # vqbet is always the yardstick
+    assert report["shapes"] == {"obs_dim": 16, "action_dim": 2, "obs_window": 3, "chunk": 1}
+    for row in report["methods"].values():
+        for key in (
+            "latency_ms_p50",
+            "latency_ms_p99",
+            "batch64_actions_per_s",
+            "train_samples_per_s",
+            "params",
+        ):
+            assert row[key] > 0
+        assert row["latency_ms_p99"] >= row["latency_ms_p50"]
+    vq = report["methods"]["vqbet"]
+    assert vq["gpt_forward_ms_p50"] > 0
+    assert vq["act_over_gpt_forward"] == pytest.approx(
+        vq["latency_ms_p50"] / vq["gpt_forward_ms_p50"]
+    )
+    assert report["methods"]["bc"]["latency_ratio_to_vqbet"] == pytest.approx(
+        report["methods"]["bc"]["latency_ms_p50"] / vq["latency_ms_p50"]
+    )
+    # Baselines are built at the reference's shapes: BeT's GPT window is VQ-BeT's.
+    assert report["methods"]["bc"]["params"] != vq["params"]
+
+
+def test_benchmark_refuses_unknown_methods(cli) -> None:
+    result = cli("benchmark", "--methods", "vqbet,gail")
+    assert result.code == 2
+    assert len(result.stderr.strip().splitlines()) == 1
