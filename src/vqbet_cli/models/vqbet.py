@@ -145,12 +145,13 @@ class _SampledPredict(nn.Module):
         # There are only K^L code combinations: their decoded chunks are computed once, and
         # a prediction looks its one up instead of running the decoder.
         k, layers = model.tokenizer.cfg.codebook_size, model.tokenizer.cfg.layers
-        grids = torch.meshgrid(*[torch.arange(k)] * layers, indexing="ij")
+        device = model.obs_normalizer.mean.device
+        grids = torch.meshgrid(*[torch.arange(k, device=device)] * layers, indexing="ij")
         combos = torch.stack([g.reshape(-1) for g in grids], dim=1)
         with torch.no_grad():
-            table = model.tokenizer.decode(combos.to(model.obs_normalizer.mean.device))
+            table = model.tokenizer.decode(combos)
         self.register_buffer("decoded", table)
-        self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1))
+        self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1, device=device))
 
     def forward(
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
