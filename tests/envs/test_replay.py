@@ -53,3 +53,14 @@ def test_replay_needs_the_recorded_state(tmp_path: Path) -> None:
 def test_unknown_environment(pusht_subset: Path) -> None:
     with pytest.raises(UnknownNameError, match="unknown environment 'pushq'.*pusht"):
         replay_store(EpisodeStore.open(pusht_subset), "pushq")
+
+
+def test_env_without_a_replay_check_says_it_is_not_available(tmp_path: Path, cli) -> None:
+    from vqbet_cli.data.collect import collect_episodes
+
+    collect_episodes("blockpush", tmp_path / "bp.zarr", 1)
+    result = cli("data", "replay", str(tmp_path / "bp.zarr"), "--env", "blockpush")
+    assert result.code == 69
+    assert result.stderr.strip().splitlines() == [
+        "error: environment 'blockpush' has no replay check in this version"
+    ]

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.errors import DataError
+from vqbet_cli.errors import DataError, NotAvailableError
 
 Progress = Callable[[int, int], None]
 
@@ -100,5 +100,6 @@ def replay_store(store: EpisodeStore, env: str, progress: Progress | None = None
 
     spec = get_spec(env)
     if spec.replay is None:
-        raise DataError(f"environment '{env}' has no replay check")
+        # The data is fine; what is missing is the check for this environment.
+        raise NotAvailableError(f"environment '{env}' has no replay check in this version")
     return resolve_target(spec.replay)(store, progress=progress)
