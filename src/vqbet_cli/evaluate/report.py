@@ -8,6 +8,7 @@ from typing import Any
 
 from vqbet_cli.artifacts import atomic_write_text, read_json, sha256_file
 from vqbet_cli.errors import ArtifactError
+from vqbet_cli.evaluate.stats import metric_mean
 
 REPORT = "report.md"
 METRICS = "metrics.json"
@@ -21,13 +22,13 @@ def metric_rows(metrics: Mapping[str, Any]) -> list[tuple[str, float, str]]:
     for key, value in metrics.items():
         if key in skipped:
             continue
-        if isinstance(value, Mapping) and "mean" in value:
-            interval = ""
-            if "ci95_low" in value:
-                interval = f"{value['ci95_low']:.3f} .. {value['ci95_high']:.3f}"
-            rows.append((key, float(value["mean"]), interval))
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            rows.append((key, float(value), ""))
+        mean = metric_mean(value)
+        if mean is None:
+            continue
+        interval = ""
+        if isinstance(value, Mapping) and "ci95_low" in value:
+            interval = f"{value['ci95_low']:.3f} .. {value['ci95_high']:.3f}"
+        rows.append((key, mean, interval))
     return rows
 
 

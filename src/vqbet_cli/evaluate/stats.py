@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -35,3 +36,13 @@ def latency_summary(seconds: list[float]) -> dict[str, float]:
         "latency_ms_p50": float(np.percentile(ms, 50)),
         "latency_ms_p99": float(np.percentile(ms, 99)),
     }
+
+
+def metric_mean(value: Any) -> float | None:
+    """The number a metric of `summarise()` stands for: the mean of a {"mean": ...} result,
+    or a plain number; None for anything else (labels, counts per outcome, flags)."""
+    if isinstance(value, dict):
+        value = value.get("mean")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value)

@@ -27,6 +27,7 @@ from vqbet_cli.artifacts import atomic_write_text, read_manifest
 from vqbet_cli.config import TrainConfig
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+from vqbet_cli.evaluate.stats import metric_mean
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
 from vqbet_cli.train.loop import trim_log
@@ -70,30 +71,21 @@ def is_eval_step(step: int, train: TrainConfig) -> bool:
     )
 
 
-def _mean(value: Any) -> float | None:
-    # summarise() gives means with intervals as {"mean": ...}, or plain numbers.
-    if isinstance(value, dict):
-        value = value.get("mean")
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    return float(value)
-
-
 def eval_record(step: int, summary: dict[str, Any], metric: str) -> dict[str, Any]:
     """One line of evals.jsonl: the step, the main metric and the other scalar metrics' means."""
-    value = _mean(summary.get(metric))
+    value = metric_mean(summary.get(metric))
     if value is None:
         raise ArtifactError(f"the evaluation of {summary.get('env')} gave no metric '{metric}'")
     others = {
         key: mean
         for key, raw in summary.items()
-        if key not in (*_NOT_METRICS, metric) and (mean := _mean(raw)) is not None
+        if key not in (*_NOT_METRICS, metric) and (mean := metric_mean(raw)) is not None
     }
     return {
         "step": step,
         "metric": metric,
         "value": value,
-        "success_rate": _mean(summary.get("success_rate")),
+        "success_rate": metric_mean(summary.get("success_rate")),
         "episodes": summary.get("episodes"),
         "seed0": summary.get("seed0"),
         "metrics": others,
