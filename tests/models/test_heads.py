@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
@@ -53,3 +54,52 @@ def test_offsets_of_the_chosen_codes_are_summed() -> None:
     table = head.net(feats).view(1, 2, 4, 2)
     out = head(feats, torch.tensor([[1, 3]]))
     torch.testing.assert_close(out[0], table[0, 0, 1] + table[0, 1, 3])
+
+
+def _favouring(heads: CodeHeads, codes: tuple[int, ...]) -> None:
+    """Bias each layer's head hard towards `codes` (its last bias), whatever the features."""
+    with torch.no_grad():
+        for head, code in zip(heads.heads, codes, strict=True):
+            head[-1].bias.zero_()
+            head[-1].bias[code] = 8.0
+
+
+@pytest.mark.parametrize("autoregressive", [False, True])
+def test_masked_combinations_are_never_sampled(autoregressive: bool) -> None:
+    torch.manual_seed(0)
+    k = 4
+    heads = CodeHeads(6, 2, k, 16, autoregressive)
+    _favouring(heads, (1, 2))  # (1, 2) is by far the likeliest combination
+    allowed = torch.ones(k * k, dtype=torch.bool)
+    dead = [1 * k + 2, 1 * k + 0, 3 * k + 3]
+    allowed[dead] = False
+    feats = torch.randn(4000, 6)
+    uniforms = torch.rand(4000, 2, generator=torch.Generator().manual_seed(1))
+    free = heads.sample(feats, 1.0, uniforms=uniforms)
+    assert (free[:, 0] * k + free[:, 1] == 1 * k + 2).float().mean() > 0.5
+    for kwargs in (
+        {"uniforms": uniforms},
+        {"generator": torch.Generator().manual_seed(2)},
+        {"uniforms": uniforms, "temperature": 0.0},
+    ):
+        temperature = kwargs.pop("temperature", 1.0)
+        codes = heads.sample(feats, temperature, allowed=allowed, **kwargs)
+        index = codes[:, 0] * k + codes[:, 1]
+        assert not torch.isin(index, torch.tensor(dead)).any()
+        assert len(torch.unique(index)) >= (1 if temperature == 0 else 3)
+
+
+def test_masking_independent_layers_samples_the_renormalised_product() -> None:
+    torch.manual_seed(0)
+    k = 3
+    heads = CodeHeads(5, 2, k, 8, autoregressive=False)
+    feats = torch.randn(1, 5).expand(200000, 5)
+    allowed = torch.tensor([1, 0, 1, 1, 1, 0, 0, 1, 1], dtype=torch.bool)
+    p0, p1 = (torch.softmax(lg[0], -1) for lg in heads.logits(feats[:1]))
+    joint = (p0[:, None] * p1[None, :]).flatten() * allowed
+    joint = joint / joint.sum()
+    codes = heads.sample(feats, 1.0, uniforms=torch.rand(200000, 2))
+    masked = heads.sample(feats, 1.0, uniforms=torch.rand(200000, 2), allowed=allowed)
+    freq = torch.bincount(masked[:, 0] * k + masked[:, 1], minlength=k * k).double() / 200000
+    torch.testing.assert_close(freq, joint.double(), atol=5e-3, rtol=0)
+    assert codes.shape == masked.shape

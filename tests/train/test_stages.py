@@ -160,3 +160,16 @@ def test_run_manifest_is_named_after_its_folder_even_when_copied(tmp_path: Path)
     manifest = update_run_manifest(tmp_path / "copy", policy_hash="def")
     assert manifest["name"] == "copy" and manifest["tokenizer_hash"] == "abc"
     assert read_manifest(tmp_path / "copy", "run")["policy_hash"] == "def"
+
+
+def test_tokenizer_records_which_code_combinations_its_data_used(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    from vqbet_cli.train.stages import load_tokenizer
+
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    metrics = train_tokenizer(run, cfg)
+    tok, _ = load_tokenizer(run / "tokenizer")
+    assert tok.combo_counts is not None and tok.combo_counts.shape == (16,)
+    assert int(tok.combo_counts.sum()) == metrics["train"]["chunks"]
+    assert int(tok.seen_combinations().sum()) == metrics["train"]["distinct_code_combinations"]

@@ -72,3 +72,5 @@ def not_available(command: str, what: str) -> NotAvailableError:
 
 
 NOT_YET = "[bold yellow]Not available in this version yet[/] (see docs/roadmap.md)."
+
+MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."

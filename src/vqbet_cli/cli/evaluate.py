@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, print_json, progress_bar
+from vqbet_cli.cli.common import MASK_HELP, err, out, print_json, progress_bar
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
@@ -31,6 +31,7 @@ def sampling_options(
     chunk_mode: str | None,
     action_horizon: int | None,
     sample_seed: int | None,
+    mask_dead_codes: bool | None = None,
 ) -> dict[str, Any]:
     """Sampling options given on the command line (None: the policy's recommendation)."""
     return {
@@ -38,6 +39,7 @@ def sampling_options(
         "chunk_mode": chunk_mode,
         "action_horizon": action_horizon,
         "seed": sample_seed,
+        "mask_dead_codes": mask_dead_codes,
     }
 
 
@@ -91,6 +93,9 @@ def evaluate(
         None, "--action-horizon", help="Receding: actions per prediction."
     ),
     sample_seed: int = typer.Option(None, "--sample-seed", help="Seed of the policy's sampling."),
+    mask_dead_codes: bool = typer.Option(
+        None, "--mask-dead-codes/--no-mask-dead-codes", help=MASK_HELP
+    ),
     batch: int = typer.Option(
         50, "--batch", help="Environments stepped side by side (1 = one episode at a time)."
     ),
@@ -132,7 +137,9 @@ def evaluate(
     from vqbet_cli.train.stages import parse_checkpoint
 
     step = parse_checkpoint(checkpoint)
-    sampling = sampling_options(temperature, chunk_mode, action_horizon, sample_seed)
+    sampling = sampling_options(
+        temperature, chunk_mode, action_horizon, sample_seed, mask_dead_codes
+    )
     loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step)
     options = EvalOptions(episodes, seed, batch, workers, data, plots)
     metrics, folder = run_evaluation(loaded, env, eval_root, options, step)

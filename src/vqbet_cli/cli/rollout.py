@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import out, progress_bar
+from vqbet_cli.cli.common import MASK_HELP, out, progress_bar
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
 
@@ -39,6 +39,9 @@ def rollout(
     temperature: float = typer.Option(None, "--temperature", help="Code sampling temperature."),
     chunk_mode: str = typer.Option(None, "--chunk-mode", help="average or receding."),
     sample_seed: int = typer.Option(None, "--sample-seed", help="Seed of the policy's sampling."),
+    mask_dead_codes: bool = typer.Option(
+        None, "--mask-dead-codes/--no-mask-dead-codes", help=MASK_HELP
+    ),
     video: Path = typer.Option(
         None,
         "--video",
@@ -61,7 +64,7 @@ def rollout(
         check_video_target(video, force)
         if size < 16:
             raise UsageError("--size must be >= 16 pixels")
-    sampling = sampling_options(temperature, chunk_mode, None, sample_seed)
+    sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
     loaded, env, _ = open_policy(run, policy, device, sampling, env)
     seeds = list(range(seed, seed + episodes))
     with progress_bar("rolling out", total=episodes) as bar:

@@ -59,27 +59,56 @@ class CodeHeads(nn.Module):
         temperature: float | torch.Tensor,
         generator: torch.Generator | None = None,
         uniforms: torch.Tensor | None = None,
+        allowed: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Codes (N, N_q): drawn at `temperature`, or argmax when it is 0.
 
         With `uniforms` (N, N_q) in [0, 1), row n's code of layer l is the inverse CDF of its
         distribution at uniforms[n, l]: each row's draw then depends on that row alone, not on
         which other rows share the batch. Otherwise `generator` feeds torch.multinomial.
+
+        `allowed` (K^N_q,) marks the code combinations that may be drawn (flat, layer 0 the
+        most significant digit); the others get probability 0 (dead-code masking).
         """
         codes: list[torch.Tensor] = []
+        if allowed is not None and not self.autoregressive:
+            # Independent layers: all distributions are known up front, so each layer is
+            # drawn from its marginal of the masked joint (exactly the masked product).
+            layer_logits = [head(features) for head in self.heads]
+            layer_probs = [F.softmax(lg / _positive(temperature), dim=-1) for lg in layer_logits]
         for layer, head in enumerate(self.heads):
             inp = features
             if self.autoregressive and layer:
                 inp = torch.cat([features, self._onehot(torch.stack(codes, 1), features)], dim=-1)
-            logits = head(inp)
+            if allowed is not None and not self.autoregressive:
+                logits = layer_logits[layer]
+            else:
+                logits = head(inp)
+            weights = None
+            if allowed is not None:
+                later = None if self.autoregressive else layer_probs[layer + 1 :]
+                weights = self._completions(allowed, codes, later, logits)
             # A tensor temperature is > 0 by contract: it is how a traced graph receives it.
             if not isinstance(temperature, torch.Tensor) and temperature <= 0:
+                if weights is not None:
+                    logits = logits.masked_fill(weights <= 0, float("-inf"))
                 code = logits.argmax(dim=-1)
             else:
                 probs = F.softmax(logits / temperature, dim=-1)
+                if weights is not None:
+                    masked = probs * weights
+                    # A row whose allowed codes all underflowed falls back to them, uniformly.
+                    empty = masked.sum(-1, keepdim=True) <= 0
+                    masked = torch.where(empty, (weights > 0).to(probs.dtype), masked)
+                    probs = masked / masked.sum(-1, keepdim=True)
                 if uniforms is not None:
                     below = probs.cumsum(-1) <= uniforms[:, layer, None].to(probs.dtype)
                     code = below.sum(-1).clamp(max=self.codebook_size - 1)
+                    if weights is not None:
+                        # Rounding can leave the CDF's end below u: take the last allowed
+                        # code then, never a masked one.
+                        possible = torch.arange(self.codebook_size, device=probs.device)
+                        code = torch.minimum(code, ((probs > 0) * possible).amax(-1))
                 else:
                     code = torch.multinomial(probs, 1, generator=generator).squeeze(1)
             codes.append(code)
@@ -87,6 +116,36 @@ class CodeHeads(nn.Module):
 
     def _onehot(self, codes: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return F.one_hot(codes, self.codebook_size).flatten(1).to(like.dtype)
+
+    def _completions(
+        self,
+        allowed: torch.Tensor,
+        chosen: list[torch.Tensor],
+        later: list[torch.Tensor] | None,
+        like: torch.Tensor,
+    ) -> torch.Tensor:
+        """(N, K) weight of each code of the next layer given the codes `chosen` so far:
+        the probability that the later layers complete it to an allowed combination (with
+        `later`, their distributions), or whether any allowed completion exists (without)."""
+        k, layer = self.codebook_size, len(chosen)
+        block = allowed.to(like.dtype).reshape(k**layer, k, -1)  # (prefixes, K, completions)
+        prefix = torch.zeros(like.shape[0], dtype=torch.long, device=like.device)
+        for code in chosen:
+            prefix = prefix * k + code
+        rows = block[prefix]  # (N, K, completions)
+        if later is None:
+            return (rows.sum(-1) > 0).to(like.dtype)
+        rest = torch.ones(like.shape[0], 1, dtype=like.dtype, device=like.device)
+        for probs in later:  # outer products, later layers the less significant digits
+            rest = (rest[:, :, None] * probs[:, None, :]).reshape(like.shape[0], -1)
+        return torch.bmm(rows, rest[:, :, None]).squeeze(-1)
+
+
+def _positive(temperature: float | torch.Tensor) -> float | torch.Tensor:
+    """The temperature to divide logits by for marginals: argmax (0) uses the plain ones."""
+    if isinstance(temperature, torch.Tensor):
+        return temperature
+    return temperature if temperature > 0 else 1.0
 
 
 class OffsetHead(nn.Module):

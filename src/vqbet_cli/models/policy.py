@@ -30,6 +30,8 @@ class SamplingConfig:
     chunk_mode: str = "average"  # closed loop with averaging, or "receding" (open loop)
     action_horizon: int | None = None  # receding: actions executed per prediction (default n)
     seed: int = 0
+    # Give code combinations the training data never used probability 0 (VQ-BeT only).
+    mask_dead_codes: bool = False
 
     def validate(self, chunk: int) -> None:
         if self.chunk_mode not in CHUNK_MODES:
@@ -74,6 +76,13 @@ class Policy:
             module.to(self.device, INFERENCE_DTYPE)
         self.info = info
         self.sampling = sampling or SamplingConfig()
+        if self.sampling.mask_dead_codes:
+            if not hasattr(self.model, "mask_dead_codes"):
+                raise UsageError(
+                    f"dead-code masking applies to VQ-BeT's codes; this policy is "
+                    f"{info.get('method', type(model).__name__)}"
+                )
+            self.model.mask_dead_codes()
         self.chunk = model.chunk
         self.n_random = model.random_numbers
         self.sampling.validate(self.chunk)

@@ -30,6 +30,9 @@ class ActionTokenizer(nn.Module):
     def __init__(self, cfg: TokenizerConfig, action_dim: int) -> None:
         super().__init__()
         self.cfg, self.action_dim = cfg, action_dim
+        # How often each code combination occurs in the training chunks (K^N_q,), where the
+        # artefact records it: what dead-code masking keeps. Not part of the weights.
+        self.combo_counts: torch.Tensor | None = None
         flat = cfg.chunk * action_dim
         self.normalizer = Normalizer(action_dim)
         self.encoder = mlp([flat, cfg.hidden_dim, cfg.hidden_dim, cfg.latent_dim])
@@ -77,3 +80,27 @@ class ActionTokenizer(nn.Module):
     @torch.no_grad()
     def reconstruct(self, chunks: torch.Tensor) -> torch.Tensor:
         return self.to_actions(self.decode(self.encode(chunks)))
+
+    def count_combinations(self, codes: torch.Tensor) -> torch.Tensor:
+        """Occurrences (K^N_q,) of each code combination among codes (N, N_q)."""
+        k = self.cfg.codebook_size
+        return torch.bincount(combination_index(codes, k), minlength=k**self.cfg.layers)
+
+    def seen_combinations(self) -> torch.Tensor:
+        """(K^N_q,) True for the code combinations the training data used."""
+        from vqbet_cli.errors import ArtifactError
+
+        if self.combo_counts is None:
+            raise ArtifactError(
+                "this tokenizer does not record which code combinations its data used "
+                "(trained before dead-code masking); retrain it to mask dead codes"
+            )
+        return self.combo_counts > 0
+
+
+def combination_index(codes: torch.Tensor, codebook_size: int) -> torch.Tensor:
+    """Flat index of each row's code combination (..., N_q) -> (...), layer 0 most significant."""
+    index = torch.zeros(codes.shape[:-1], dtype=torch.long, device=codes.device)
+    for layer in range(codes.shape[-1]):
+        index = index * codebook_size + codes[..., layer]
+    return index

@@ -39,6 +39,9 @@ class VQBeT(nn.Module):
         # Not a submodule: the tokenizer's weights are saved in their own artefact.
         self.__dict__["tokenizer"] = tokenizer
         tokenizer.requires_grad_(False)
+        # Dead-code masking at inference (`mask_dead_codes`): the code combinations that may
+        # be sampled, (K^N_q,) bool, or None for all.
+        self.allowed_codes: torch.Tensor | None = None
 
     @property
     def tokenizer(self) -> ActionTokenizer:
@@ -65,6 +68,12 @@ class VQBeT(nn.Module):
     def inference_modules(self) -> list[nn.Module]:
         """Modules outside this one that inference uses (moved with it by `Policy`)."""
         return [self.tokenizer]
+
+    def mask_dead_codes(self, on: bool = True) -> None:
+        """Sample only the code combinations the tokenizer's training data used (on), or
+        any (off). Raises ArtifactError where the tokenizer does not record them."""
+        device = self.obs_normalizer.mean.device
+        self.allowed_codes = self.tokenizer.seen_combinations().to(device) if on else None
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
@@ -121,7 +130,8 @@ class VQBeT(nn.Module):
         """Action chunks (B, n, A) in environment units and their codes (B, N_q), from the
         last position of observation windows (B, h, O); see CodeHeads.sample for `uniforms`."""
         feats = self.features(obs)[:, -1]
-        codes = self.code_heads.sample(feats, temperature, generator, uniforms)
+        allowed = None if self.allowed_codes is None else self.allowed_codes.to(feats.device)
+        codes = self.code_heads.sample(feats, temperature, generator, uniforms, allowed)
         return self._chunks_of(feats, codes), codes
 
     def _chunks_of(self, feats: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
@@ -152,13 +162,15 @@ class _SampledPredict(nn.Module):
             table = model.tokenizer.decode(combos)
         self.register_buffer("decoded", table)
         self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1, device=device))
+        allowed = model.allowed_codes
+        self.register_buffer("allowed", None if allowed is None else allowed.to(device))
 
     def forward(
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
         feats = model.features(obs)[:, -1]
-        codes = model.code_heads.sample(feats, temperature, uniforms=uniforms)
+        codes = model.code_heads.sample(feats, temperature, uniforms=uniforms, allowed=self.allowed)
         flat = self.decoded[(codes * self.place).sum(-1)]
         if model.offset_head is not None:
             flat = flat + model.offset_head(feats, codes)

@@ -49,6 +49,8 @@ from vqbet_cli.train.data import (
 from vqbet_cli.train.loop import LoopResult, train_loop
 from vqbet_cli.train.runs import POLICY, TOKENIZER, load_run_config, update_run_manifest
 
+# tokenizer/code_usage.safetensors: how often each code combination occurs in the data.
+CODE_USAGE = "code_usage.safetensors"
 # policy/best/: the best policy `train --eval-every` evaluated; `load_policy(checkpoint="best")`.
 BEST = "best"
 
@@ -150,6 +152,8 @@ def train_tokenizer(
         description="tokenizer",
     )
     tok.cpu()
+    tok.eval()
+    tok.combo_counts = tok.count_combinations(tok.encode(torch.from_numpy(chunks)))
     metrics = {"train": tokenizer_metrics(tok, chunks), "training": _loop_summary(result)}
     if len(hold_eps):
         metrics["holdout"] = tokenizer_metrics(tok, tokenizer_chunks(demos, hold_eps, tcfg.chunk))
@@ -200,6 +204,8 @@ def save_tokenizer(
         folder / "normalizer.safetensors",
         {k[len("normalizer.") :]: v for k, v in state.items() if k.startswith("normalizer.")},
     )
+    if tok.combo_counts is not None:
+        save_tensors(folder / CODE_USAGE, {"combo_counts": tok.combo_counts})
     atomic_write_text(
         folder / "config.yaml",
         dump_yaml({"tokenizer": to_dict(tok.cfg), "action_dim": tok.action_dim}),
@@ -224,6 +230,11 @@ def load_tokenizer(folder: Path) -> tuple[ActionTokenizer, dict[str, Any]]:
         tok.load_state_dict(state)
     except RuntimeError as exc:
         raise ArtifactError(f"{folder}: weights do not fit its config ({exc})") from exc
+    if (Path(folder) / CODE_USAGE).exists():  # older tokenizers lack it
+        counts = load_tensors(Path(folder) / CODE_USAGE).get("combo_counts")
+        if counts is None or counts.shape != (tok.cfg.codebook_size**tok.cfg.layers,):
+            raise ArtifactError(f"{folder}/{CODE_USAGE}: does not fit the tokenizer's codebooks")
+        tok.combo_counts = counts
     tok.eval()
     return tok, manifest
 
