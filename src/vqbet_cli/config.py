@@ -197,9 +197,15 @@ class RunConfig:
     bc: BCConfig = field(default_factory=BCConfig)
     bet: BeTConfig = field(default_factory=BeTConfig)
     diffusion: dict[str, Any] = field(default_factory=dict)
+    # Share of the data's episodes the run trains on (a random subset fixed by train.seed),
+    # for data-efficiency studies (`vqbet ablate --data-fraction`).
+    data_fraction: float = 1.0
 
     def validate(self) -> None:
         from vqbet_cli.models.methods import get_method
+
+        if not 0.0 < self.data_fraction <= 1.0:
+            raise UsageError("data_fraction must be in (0, 1]")
 
         self.tokenizer.validate()
         self.policy.validate()

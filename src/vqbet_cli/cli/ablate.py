@@ -6,11 +6,19 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import NOT_YET, not_available
+from vqbet_cli.cli.common import command_line, err, out, print_json
 
-HELP = f"""Train variants of a run (the paper's ablations) with the same budget and compare them.
+HELP = """Train variants of a run (the paper's ablations) with the same budget and compare them.
 
-{NOT_YET}
+Each option is one variant of the base run's configuration. Every variant, and the base
+itself, is trained from --seeds seeds with --steps policy steps (default: the base's) and
+evaluated on the same --episodes episodes; the base run is reused as the base arm of its own
+seed when its budget matches. --mask-dead-codes trains nothing: it evaluates the base arms
+with unseen code combinations masked.
+
+Writes <base>/ablations/<id>/: table.md (mean and 95% interval over seeds, the paired
+difference to the base), bars.png, results.json and a run directory per trained arm.
+Interrupted, the same command resumes where it stopped.
 
 Example: vqbet ablate --no-residual --beta 1"""
 
@@ -27,7 +35,84 @@ def ablate(
     chunk: int = typer.Option(None, "--chunk", help="Action chunk length."),
     autoregressive: bool = typer.Option(False, "--autoregressive", help="Autoregressive codes."),
     codebook_size: int = typer.Option(None, "--codebook-size", help="Codes per layer."),
-    seeds: int = typer.Option(3, "--seeds", help="Seeds per variant."),
-    steps: int = typer.Option(None, "--steps", help="Training steps per variant."),
+    mask_dead_codes: bool = typer.Option(
+        False, "--mask-dead-codes", help="Sample only code combinations the data used."
+    ),
+    data_fraction: float = typer.Option(
+        None, "--data-fraction", help="Train on this share of the episodes."
+    ),
+    seeds: int = typer.Option(3, "--seeds", help="Training seeds per variant."),
+    steps: int = typer.Option(None, "--steps", help="Policy training steps per arm."),
+    episodes: int = typer.Option(50, "--episodes", help="Evaluation episodes per arm."),
+    eval_seed: int = typer.Option(100000, "--eval-seed", help="First evaluation seed."),
+    name: str = typer.Option(None, "--name", help="Study id (default: from the options)."),
+    device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
+    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing study of that id."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    raise not_available("ablate", "ablations need the policy, planned for a later release")
+    from vqbet_cli.ablate.study import Study, prepare, run_study, study_id
+    from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
+    from vqbet_cli.ablate.variants import variants_from_options
+    from vqbet_cli.cli.runopts import resolve_run
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.train.stages import resolve_device
+
+    if seeds < 1 or episodes < 1:
+        raise UsageError("--seeds and --episodes must be >= 1")
+    if steps is not None and steps < 1:
+        raise UsageError("--steps must be >= 1")
+    if name is not None and (not name or "/" in name or name.startswith(".")):
+        raise UsageError("--name must be a plain folder name")
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    base = resolve_run(run)
+    base_cfg = load_run_config(base)
+    if not Path(base_cfg.data).exists():
+        raise UsageError(f"{base}: its data {base_cfg.data} is not there to train variants on")
+    variants = variants_from_options(
+        base_cfg,
+        no_residual=no_residual,
+        beta=beta,
+        no_offset=no_offset,
+        chunk=chunk,
+        autoregressive=autoregressive,
+        codebook_size=codebook_size,
+        mask_dead_codes=mask_dead_codes,
+        data_fraction=data_fraction,
+    )
+    budget = steps if steps is not None else base_cfg.train.steps
+    study_name = name or study_id(variants, seeds, budget, episodes)
+    study = Study(
+        base=base,
+        base_cfg=base_cfg,
+        folder=base / "ablations" / study_name,
+        variants=variants,
+        seeds=[base_cfg.train.seed + i for i in range(seeds)],
+        steps=budget,
+        episodes=episodes,
+        eval_seed=eval_seed,
+        device=str(resolve_device(device)),
+    )
+    prepare(study, force)
+
+    def announce(index: int, total: int, variant, seed: int, doing: str) -> None:  # noqa: ANN001
+        err.print(f"arm {index}/{total}: {variant.label}, seed {seed}: {doing}", highlight=False)
+
+    arms = run_study(study, announce)
+    summary = aggregate(arms, [v.name for v in variants])
+    written = write_outputs(study.folder, study.plan(), summary, arms, command_line())
+    if as_json:
+        print_json(summary)
+    else:
+        from rich.table import Table
+
+        header, rows = table_rows(summary)
+        table = Table(*header, title=f"ablation of {base}")
+        for row in rows:
+            table.add_row(*row)
+        out.print(table)
+    err.print(f"wrote {', '.join(str(p) for p in written)}", highlight=False)

@@ -74,3 +74,11 @@ def not_available(command: str, what: str) -> NotAvailableError:
 NOT_YET = "[bold yellow]Not available in this version yet[/] (see docs/roadmap.md)."
 
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
+
+
+def command_line() -> str:
+    """The command as the user typed it, quoted for a shell (for reports)."""
+    import shlex
+    import sys
+
+    return " ".join(["vqbet", *(shlex.quote(a) for a in sys.argv[1:])])

@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import MASK_HELP, err, out, print_json, progress_bar
+from vqbet_cli.cli.common import MASK_HELP, command_line, err, out, print_json, progress_bar
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
@@ -206,7 +206,7 @@ def run_evaluation(
     metrics["policy"] = loaded.info.get("path")
     metrics["policy_hash"] = loaded.info.get("content_hash")
     metrics["sampling"] = vars(loaded.sampling)
-    metrics["command"] = _command_line()
+    metrics["command"] = command_line()
     metrics["per_episode"] = [e.summary() for e in results]
     step = f"-step{checkpoint}" if checkpoint is not None else ""
     eval_id = f"{env}{step}-seed{options.seed}-n{options.episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -240,13 +240,6 @@ def run_evaluation(
     }
     write_report(folder, metrics, metrics["command"], __version__, hashes, written)
     return metrics, folder
-
-
-def _command_line() -> str:
-    import shlex
-    import sys
-
-    return " ".join(["vqbet", *(shlex.quote(a) for a in sys.argv[1:])])
 
 
 def _data_side(data: Path | None, info: dict[str, Any], env: str) -> Any:

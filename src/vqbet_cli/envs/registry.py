@@ -30,6 +30,8 @@ class EnvSpec:
     main_metric: str = "success_rate"
     # The last info's key that scores one episode, for the score histogram of `vqbet eval`.
     score: str = "is_success"
+    # The metrics a comparison of policies shows (`vqbet ablate`), the main one first.
+    headline: tuple[str, ...] = ("success_rate",)
 
     def load(self) -> Callable[..., Any]:
         return resolve_target(self.entry_point)
@@ -56,6 +58,7 @@ ENVS: dict[str, EnvSpec] = {
             data_outcome="vqbet_cli.evaluate.outcomes:pusht_data_outcome",
             main_metric="final_coverage",
             score="coverage",
+            headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
         ),
         EnvSpec(
             name="blockpush",
@@ -70,6 +73,7 @@ ENVS: dict[str, EnvSpec] = {
             data_outcome="vqbet_cli.evaluate.outcomes:blockpush_data_outcome",
             main_metric="p2",
             score="n_placed",
+            headline=("p2", "p1", "mode_entropy_bits"),
         ),
     )
 }

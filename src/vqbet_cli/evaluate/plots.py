@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -343,3 +343,37 @@ def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
 
 _Scene = Callable[[str, Any, Sequence[Trajectory], dict[str | None, str]], str]
 _SCENES: dict[str, _Scene] = {"pusht": _draw_pusht, "blockpush": _draw_blockpush}
+
+
+def write_interval_bars(
+    path: Path,
+    labels: Sequence[str],
+    intervals: Sequence[Mapping[str, float]],
+    ylabel: str,
+    title: str,
+) -> Path:
+    """A bar per label at its mean, with its 95% interval as an error bar (none where the
+    interval is undefined, e.g. one seed); the first bar, the reference, in grey."""
+    _require_matplotlib()
+    means = [float(i["mean"]) for i in intervals]
+    below = [
+        m - i["ci95_low"] if math.isfinite(i["ci95_low"]) else 0.0
+        for m, i in zip(means, intervals, strict=True)
+    ]
+    above = [
+        i["ci95_high"] - m if math.isfinite(i["ci95_high"]) else 0.0
+        for m, i in zip(means, intervals, strict=True)
+    ]
+    with _font_context():
+        fig = _figure(max(3.0, 1.1 * len(labels) + 1.0), 3.2)
+        ax = fig.add_subplot()
+        colors = [INCOMPLETE_COLOR, *PALETTE[: max(0, len(labels) - 1)]]
+        while len(colors) < len(labels):
+            colors.append(PALETTE[len(colors) % len(PALETTE)])
+        ax.bar(range(len(labels)), means, yerr=[below, above], color=colors, capsize=4)
+        ax.set_xticks(range(len(labels)), labels, rotation=20, ha="right")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(axis="y", alpha=0.3)
+        _save(fig, Path(path))
+    return Path(path)

@@ -19,6 +19,26 @@ def mean_interval(values: np.ndarray) -> dict[str, float]:
     return {"mean": mean, "ci95_low": mean - half, "ci95_high": mean + half, "n": n}
 
 
+# Student's t quantile 0.975 for 1..30 degrees of freedom: few seeds need it, not 1.96.
+_T975 = (
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+)  # fmt: skip
+
+
+def small_sample_interval(values: np.ndarray) -> dict[str, float]:
+    """Mean and its Student-t 95% interval, for a handful of values (one per seed)."""
+    values = np.asarray(values, dtype=np.float64)
+    n = len(values)
+    mean = float(values.mean()) if n else float("nan")
+    if n < 2:
+        return {"mean": mean, "ci95_low": float("nan"), "ci95_high": float("nan"), "n": n}
+    t = _T975[n - 2] if n - 1 <= len(_T975) else Z95
+    half = t * float(values.std(ddof=1)) / math.sqrt(n)
+    return {"mean": mean, "ci95_low": mean - half, "ci95_high": mean + half, "n": n}
+
+
 def proportion_interval(successes: int, n: int) -> dict[str, float]:
     """Share of successes with its Wilson 95% interval (sound near 0 and 1)."""
     if n == 0:

@@ -70,10 +70,23 @@ def load_demonstrations(path: Path | str) -> Demonstrations:
     )
 
 
+def episode_pool(n_episodes: int, fraction: float, seed: int) -> np.ndarray:
+    """The episodes a run may use: all, or a random `fraction` of them (at least one) fixed
+    by `seed`, sorted. Both stages of a run draw the same pool."""
+    if fraction >= 1.0:
+        return np.arange(n_episodes)
+    keep = max(1, int(round(n_episodes * fraction)))
+    return np.sort(np.random.default_rng([seed, 1]).permutation(n_episodes)[:keep])
+
+
 def split_episodes(
-    n_episodes: int, holdout_fraction: float, seed: int
+    n_episodes: int, holdout_fraction: float, seed: int, pool: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Episode indices for training and held out, a fixed random split for a seed."""
+    """Episode indices for training and held out, a fixed random split for a seed (of the
+    `pool` of episodes where given, else of all)."""
+    if pool is not None:
+        train, hold = split_episodes(len(pool), holdout_fraction, seed)
+        return pool[train], pool[hold]
     order = np.random.default_rng(seed).permutation(n_episodes)
     n_hold = int(round(n_episodes * holdout_fraction))
     if holdout_fraction > 0 and n_hold == 0 and n_episodes > 1:

@@ -41,6 +41,7 @@ from vqbet_cli.train.data import (
     BatchSampler,
     Demonstrations,
     chunk_indices,
+    episode_pool,
     load_demonstrations,
     policy_indices,
     split_episodes,
@@ -110,7 +111,7 @@ def train_tokenizer(
     """Train the tokenizer on the run's data and write `run/tokenizer/`."""
     tcfg = cfg.tokenizer
     demos = load_demonstrations(cfg.data)
-    train_eps, hold_eps = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
+    train_eps, hold_eps = tokenizer_split(demos, cfg)
     chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
     torch.manual_seed(tcfg.seed)
     dev = resolve_device(device)
@@ -168,6 +169,22 @@ def train_tokenizer(
         policy_hash=None,
     )
     return metrics
+
+
+def tokenizer_split(demos: Demonstrations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The episodes a run's tokenizer trains on and those it holds out, from its pool."""
+    pool = episode_pool(demos.n_episodes, cfg.data_fraction, cfg.train.seed)
+    tcfg = cfg.tokenizer
+    return split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
+
+
+def code_usage_from_data(tok: ActionTokenizer, cfg: RunConfig) -> torch.Tensor:
+    """Code-combination counts of a tokenizer over its run's training chunks, for a
+    tokenizer artefact made before they were recorded."""
+    demos = load_demonstrations(cfg.data)
+    chunks = tokenizer_chunks(demos, tokenizer_split(demos, cfg)[0], tok.cfg.chunk)
+    tok.eval()
+    return tok.count_combinations(tok.encode(torch.from_numpy(chunks).to(torch.float32)))
 
 
 def _episode_rows(demos: Demonstrations, episodes: np.ndarray) -> np.ndarray:
@@ -296,7 +313,8 @@ def train_policy(
 
     if tcfg.eval_every:
         evaluation_env(demos.env)  # refused now rather than at the first evaluation
-    train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed)
+    pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
+    train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
     windows = step_windows(demos.episode_ends, train_eps)
     chunk = method_chunk(method, mcfg, tok)
     obs_idx, act_idx = policy_indices(demos.episode_ends, windows, mcfg.obs_window, chunk)

@@ -1,0 +1,1 @@
+"""`vqbet ablate`: variants of a run trained and evaluated side by side."""

@@ -1,0 +1,229 @@
+"""Run an ablation: train every (variant, seed) arm with the same budget, evaluate each on
+the same episodes, and keep each arm's result so an interrupted study resumes.
+
+Layout of `<base>/ablations/<id>/`:
+
+    plan.json                  what is compared (variants, seeds, budget, episodes)
+    arms/<variant>-s<seed>/    a run directory per trained arm, and its result.json
+    tokenizers.json            which arm's tokenizer each shared tokenizer key is
+    results.json, table.md, bars.png   written once every arm has a result
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vqbet_cli.ablate.variants import BASE, Variant, seeded_config, tokenizer_key
+from vqbet_cli.artifacts import atomic_write_text, read_manifest
+from vqbet_cli.config import RunConfig, to_dict
+from vqbet_cli.errors import UsageError
+
+PLAN, RESULT, TOKENIZERS = "plan.json", "result.json", "tokenizers.json"
+
+
+@dataclass
+class Study:
+    base: Path
+    base_cfg: RunConfig
+    folder: Path
+    variants: list[Variant]
+    seeds: list[int]
+    steps: int
+    episodes: int
+    eval_seed: int
+    device: str = "cpu"
+
+    def plan(self) -> dict[str, Any]:
+        return {
+            "base": str(self.base),
+            "base_config": to_dict(self.base_cfg),
+            "variants": [{"name": v.name, "label": v.label} for v in self.variants],
+            "seeds": self.seeds,
+            "steps": self.steps,
+            "episodes": self.episodes,
+            "eval_seed": self.eval_seed,
+        }
+
+    def arm_dir(self, variant: Variant, seed: int) -> Path:
+        return self.folder / "arms" / f"{variant.name}-s{seed}"
+
+    def arms(self) -> list[tuple[Variant, int]]:
+        # Seed-major, base first: an arm that only samples differently finds its base trained.
+        return [(v, s) for s in self.seeds for v in self.variants]
+
+    def base_is_reusable(self, seed: int) -> bool:
+        """Whether the base run itself is the base arm for `seed` (same seed and budget)."""
+        cfg = self.base_cfg
+        return (
+            cfg.train.seed == seed
+            and cfg.tokenizer.seed == seed
+            and cfg.train.steps == self.steps
+            and cfg.data_fraction == 1.0
+            and (self.base / "policy" / "manifest.json").exists()
+        )
+
+
+def study_id(variants: list[Variant], seeds: int, steps: int, episodes: int) -> str:
+    names = "+".join(v.name for v in variants if v.name != BASE)
+    return f"{names}_s{seeds}_n{steps}_e{episodes}"
+
+
+def prepare(study: Study, force: bool) -> None:
+    """Create the study's folder, or check that an existing one plans the same study (it
+    then resumes); with `force` an existing folder is replaced."""
+    path = study.folder / PLAN
+    plan = study.plan()
+    if path.exists():
+        if not force and json.loads(path.read_text()) == json.loads(json.dumps(plan)):
+            return
+        if not force:
+            raise UsageError(
+                f"{study.folder} holds another study; pass --force to replace it or --name "
+                "to keep both"
+            )
+        shutil.rmtree(study.folder)
+    study.folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(plan, indent=2) + "\n")
+
+
+Announce = Callable[[int, int, Variant, int, str], None]
+
+
+def run_study(study: Study, announce: Announce | None = None) -> list[dict[str, Any]]:
+    """Every arm's result, training and evaluating the arms that have none yet."""
+    results = []
+    arms = study.arms()
+    for index, (variant, seed) in enumerate(arms):
+        result_path = study.arm_dir(variant, seed) / RESULT
+        if result_path.exists():
+            results.append(json.loads(result_path.read_text()))
+            continue
+        source, trained = _trained_arm(study, variant, seed, announce, index, len(arms))
+        if announce:
+            announce(index + 1, len(arms), variant, seed, "evaluating")
+        result = _evaluate_arm(study, variant, seed, source)
+        result["trained_here"] = trained
+        result_path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
+        results.append(result)
+    return results
+
+
+def _trained_arm(
+    study: Study,
+    variant: Variant,
+    seed: int,
+    announce: Announce | None,
+    index: int,
+    total: int,
+) -> tuple[Path, bool]:
+    """The run directory holding the arm's trained policy, training it where needed."""
+    from vqbet_cli.train.runs import save_run_config
+    from vqbet_cli.train.stages import train_policy, train_tokenizer
+
+    if not variant.trains:
+        base_arm = study.arm_dir(study.variants[0], seed)
+        return Path(json.loads((base_arm / RESULT).read_text())["source"]), False
+    if variant.name == BASE and study.base_is_reusable(seed):
+        return study.base, False
+    run = study.arm_dir(variant, seed)
+    cfg = seeded_config(variant.change(study.base_cfg), seed, study.steps)
+    cfg.validate()
+    if announce:
+        announce(index + 1, total, variant, seed, "training")
+    save_run_config(run, cfg)
+    if not (run / "tokenizer" / "manifest.json").exists():
+        shared = _shared_tokenizer(study, cfg)
+        if shared is not None:
+            _copy_tokenizer(shared, run)
+        else:
+            train_tokenizer(run, cfg, study.device)
+            _remember_tokenizer(study, cfg, run)
+    resume = any((run / "policy" / "checkpoints").glob("*")) if (run / "policy").exists() else False
+    train_policy(run, cfg, study.device, resume=resume)
+    return run, True
+
+
+def _tokenizer_index(study: Study) -> dict[str, str]:
+    path = study.folder / TOKENIZERS
+    index = json.loads(path.read_text()) if path.exists() else {}
+    for seed in study.seeds:  # the base run's tokenizer serves arms that match it
+        if study.base_is_reusable(seed):
+            key = tokenizer_key(seeded_config(study.base_cfg, seed, study.steps))
+            index.setdefault(key, str(study.base))
+    return index
+
+
+def _shared_tokenizer(study: Study, cfg: RunConfig) -> Path | None:
+    found = _tokenizer_index(study).get(tokenizer_key(cfg))
+    if found and (Path(found) / "tokenizer" / "manifest.json").exists():
+        return Path(found)
+    return None
+
+
+def _remember_tokenizer(study: Study, cfg: RunConfig, run: Path) -> None:
+    path = study.folder / TOKENIZERS
+    index = json.loads(path.read_text()) if path.exists() else {}
+    index[tokenizer_key(cfg)] = str(run)
+    atomic_write_text(path, json.dumps(index, indent=2) + "\n")
+
+
+def _copy_tokenizer(source_run: Path, run: Path) -> None:
+    """Give `run` the tokenizer `source_run` trained, recorded as the run's own."""
+    from vqbet_cli.train.runs import update_run_manifest
+
+    target = run / "tokenizer"
+    if target.exists():
+        shutil.rmtree(target)
+    shutil.copytree(source_run / "tokenizer", target, ignore=shutil.ignore_patterns("checkpoints"))
+    source = read_manifest(source_run, "run", verify=False)
+    tok = read_manifest(target, "tokenizer")
+    update_run_manifest(
+        run,
+        data=source.get("data"),
+        data_fingerprint=source.get("data_fingerprint"),
+        tokenizer_hash=tok["content_hash"],
+        policy_hash=None,
+    )
+
+
+def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> dict[str, Any]:
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+    from vqbet_cli.evaluate.stats import metric_mean
+    from vqbet_cli.models.policy import Policy, default_sampling
+    from vqbet_cli.train.evaluation import evaluation_env
+    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.train.stages import code_usage_from_data, load_policy_folder
+
+    cfg = load_run_config(source)
+    env = evaluation_env(EpisodeStore.open(cfg.data).env)
+    model, info = load_policy_folder(source)
+    # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
+    sampling = default_sampling(study.base, **variant.sampling)
+    if sampling.mask_dead_codes and model.tokenizer.combo_counts is None:
+        model.tokenizer.combo_counts = code_usage_from_data(model.tokenizer, cfg)
+    policy = Policy(model, {**info, "path": str(source)}, sampling, study.device)
+    seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
+    summary = summarise(env, seeds, run_episodes(policy, env, seeds))
+    headline = {m: metric_mean(summary.get(m)) for m in get_spec(env).headline}
+    training = {}
+    metrics_path = source / "policy" / "metrics.json"
+    if metrics_path.exists():
+        training = json.loads(metrics_path.read_text()).get("training", {})
+    return {
+        "variant": variant.name,
+        "label": variant.label,
+        "seed": seed,
+        "source": str(source),
+        "env": env,
+        "metrics": headline,
+        "summary": summary,
+        "training": training,
+    }

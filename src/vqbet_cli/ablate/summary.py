@@ -1,0 +1,141 @@
+"""An ablation's results over seeds: per variant the mean of each headline metric with its
+95% interval over seeds, and the paired difference to the base; as JSON, Markdown and a
+bar chart."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vqbet_cli.ablate.variants import BASE
+from vqbet_cli.artifacts import atomic_write_text
+from vqbet_cli.evaluate.stats import small_sample_interval
+
+RESULTS_JSON, TABLE_MD, BARS_PNG = "results.json", "table.md", "bars.png"
+
+
+def aggregate(arms: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]:
+    """{variant: {metric: {mean, ci95_low, ci95_high, n, per_seed, delta}}} from the arms'
+    results. `delta` is the variant's value minus the base's, paired by seed."""
+    by_variant: dict[str, dict[int, dict[str, Any]]] = {v: {} for v in variants}
+    for arm in arms:
+        by_variant[arm["variant"]][arm["seed"]] = arm
+    base = by_variant[BASE]
+    metrics = list(arms[0]["metrics"]) if arms else []
+    table: dict[str, Any] = {}
+    for name in variants:
+        rows = by_variant[name]
+        seeds = sorted(rows)
+        entry: dict[str, Any] = {"label": rows[seeds[0]]["label"] if seeds else name}
+        for metric in metrics:
+            values = [_number(rows[s]["metrics"].get(metric)) for s in seeds]
+            stat = small_sample_interval(np.array(values))
+            stat["per_seed"] = dict(zip(map(str, seeds), values, strict=True))
+            if name != BASE:
+                paired = [s for s in seeds if s in base]
+                diffs = [
+                    _number(rows[s]["metrics"].get(metric))
+                    - _number(base[s]["metrics"].get(metric))
+                    for s in paired
+                ]
+                stat["delta"] = small_sample_interval(np.array(diffs))
+            entry[metric] = stat
+        table[name] = entry
+    return {"metrics": metrics, "variants": table}
+
+
+def _number(value: Any) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _cell(stat: dict[str, Any], digits: int = 3) -> str:
+    mean, low, high = stat["mean"], stat["ci95_low"], stat["ci95_high"]
+    if not math.isfinite(mean):
+        return "n/a"
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ({low:.{digits}f} .. {high:.{digits}f})"
+
+
+def _delta_cell(stat: dict[str, Any] | None, digits: int = 3) -> str:
+    if stat is None:
+        return "—"
+    mean, low, high = stat["mean"], stat["ci95_low"], stat["ci95_high"]
+    if not math.isfinite(mean):
+        return "n/a"
+    text = f"{mean:+.{digits}f}"
+    if math.isfinite(low) and math.isfinite(high):
+        text += f" ({low:+.{digits}f} .. {high:+.{digits}f})"
+    return text
+
+
+def table_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows: variant, then per metric its mean (interval), and for the main
+    metric (the first) the difference to the base."""
+    metrics = summary["metrics"]
+    if not metrics:
+        return ["variant"], []
+    main = metrics[0]
+    header = ["variant", f"{main} (95% CI over seeds)", f"Δ {main} vs base", *metrics[1:]]
+    rows = []
+    for name, entry in summary["variants"].items():
+        rows.append(
+            [
+                entry["label"],
+                _cell(entry[main]),
+                _delta_cell(entry[main].get("delta")) if name != BASE else "—",
+                *(_cell(entry[m]) for m in metrics[1:]),
+            ]
+        )
+    return header, rows
+
+
+def write_outputs(
+    folder: Path,
+    plan: dict[str, Any],
+    summary: dict[str, Any],
+    arms: list[dict[str, Any]],
+    command: str = "",
+) -> list[Path]:
+    """results.json, table.md and bars.png in `folder`; the paths written."""
+    from vqbet_cli.evaluate.plots import write_interval_bars
+
+    folder = Path(folder)
+    results = {"plan": plan, "command": command, "summary": summary, "arms": arms}
+    atomic_write_text(folder / RESULTS_JSON, json.dumps(results, indent=2) + "\n")
+    header, rows = table_rows(summary)
+    lines = [
+        f"# Ablation of {plan['base']}",
+        "",
+        f"{len(plan['seeds'])} training seed(s) ({', '.join(map(str, plan['seeds']))}) per "
+        f"variant, {plan['steps']} policy training steps each, evaluated on the same "
+        f"{plan['episodes']} episodes (environment seeds {plan['eval_seed']} .. "
+        f"{plan['eval_seed'] + plan['episodes'] - 1}). Intervals: Student t over seeds; the "
+        "difference to the base is paired by seed.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(row) + " |" for row in rows),
+        "",
+    ]
+    if command:
+        lines += ["Command:", "", f"    {command}", ""]
+    atomic_write_text(folder / TABLE_MD, "\n".join(lines))
+    paths = [folder / RESULTS_JSON, folder / TABLE_MD]
+    if summary["metrics"]:
+        main = summary["metrics"][0]
+        entries = list(summary["variants"].values())
+        paths.append(
+            write_interval_bars(
+                folder / BARS_PNG,
+                [e["label"] for e in entries],
+                [e[main] for e in entries],
+                main,
+                f"{main} by variant (95% CI over seeds)",
+            )
+        )
+    return paths

@@ -1,0 +1,106 @@
+"""`vqbet ablate`: variants trained with the same budget, evaluated alike, tabulated."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+TINY = """\
+tokenizer:
+  chunk: 1
+  layers: 2
+  codebook_size: 4
+  latent_dim: 8
+  hidden_dim: 16
+  steps: 30
+  batch_size: 64
+  holdout_fraction: 0.0
+policy:
+  obs_window: 2
+  n_layer: 1
+  n_head: 2
+  n_embd: 16
+  head_hidden: 16
+train:
+  steps: 12
+  batch_size: 16
+  warmup_steps: 2
+  checkpoint_every: 6
+  log_every: 6
+"""
+
+
+@pytest.fixture
+def base_run(cli, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    from vqbet_cli.data.collect import collect_episodes
+
+    monkeypatch.chdir(tmp_path)
+    collect_episodes("blockpush", tmp_path / "demos.zarr", 6, seed=0)
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    run = Path("runs") / "base"
+    result = cli(
+        "train", "--data", "demos.zarr", "--run", run, "--config", "tiny.yaml", "--device", "cpu"
+    )
+    assert result.code == 0, result.stderr
+    return run
+
+
+def test_ablate_trains_each_variant_and_writes_its_table(cli, base_run: Path) -> None:
+    args = ["ablate", "--no-residual", "--beta", "1", "--mask-dead-codes", "--seeds", "2"]
+    args += ["--episodes", "2", "--device", "cpu", "--json"]
+    result = cli(*args)  # the newest run is the base
+    assert result.code == 0, result.stderr
+    (folder,) = (base_run / "ablations").iterdir()
+    assert {"plan.json", "results.json", "table.md", "bars.png"} <= {
+        p.name for p in folder.iterdir()
+    }
+    results = json.loads((folder / "results.json").read_text())
+    arms = {(a["variant"], a["seed"]): a for a in results["arms"]}
+    assert set(arms) == {
+        (v, s) for v in ("base", "no-residual", "beta-1", "mask-dead-codes") for s in (0, 1)
+    }
+    # Seed 0's base arm is the base run itself (same seed and budget); seed 1's is trained.
+    assert arms[("base", 0)]["source"] == str(base_run) and not arms[("base", 0)]["trained_here"]
+    assert arms[("base", 1)]["trained_here"]
+    # Masking evaluates the base arm's policy; it trains nothing.
+    assert arms[("mask-dead-codes", 1)]["source"] == arms[("base", 1)]["source"]
+    from vqbet_cli.train.runs import load_run_config
+
+    assert load_run_config(folder / "arms" / "no-residual-s1").tokenizer.layers == 1
+    assert load_run_config(folder / "arms" / "beta-1-s1").policy.beta == 1.0
+    assert load_run_config(folder / "arms" / "beta-1-s1").train.steps == 12
+    summary = json.loads(result.stdout)
+    assert summary["metrics"] == ["p2", "p1", "mode_entropy_bits"]
+    beta = summary["variants"]["beta-1"]["p1"]
+    base = summary["variants"]["base"]["p1"]
+    per_seed = [beta["per_seed"][s] - base["per_seed"][s] for s in ("0", "1")]
+    assert beta["delta"]["mean"] == pytest.approx(sum(per_seed) / 2)
+    table = (folder / "table.md").read_text()
+    assert "single-layer VQ" in table and "beta = 1" in table and "dead codes masked" in table
+
+    # The same command again finds every arm done and trains nothing.
+    stamps = {p: p.stat().st_mtime_ns for p in folder.glob("arms/*/result.json")}
+    again = cli(*args)
+    assert again.code == 0, again.stderr
+    assert "training" not in again.stderr
+    assert stamps == {p: p.stat().st_mtime_ns for p in folder.glob("arms/*/result.json")}
+
+
+def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path) -> None:
+    for args, message in (
+        ([], "name at least one variant"),
+        (["--beta", "0.1"], "already has beta 0.1"),
+        (["--data-fraction", "1.5"], "--data-fraction"),
+        (["--run", "nowhere", "--beta", "1"], "not a run directory"),
+    ):
+        result = cli("ablate", *(args if "--run" in args else ["--run", base_run, *args]))
+        assert result.code != 0
+        assert message in result.stderr and "Traceback" not in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    ok = cli("ablate", "--beta", "1", "--seeds", "1", "--episodes", "1", "--name", "x")
+    assert ok.code == 0, ok.stderr
+    clash = cli("ablate", "--beta", "2", "--seeds", "1", "--episodes", "1", "--name", "x")
+    assert clash.code != 0 and "--force" in clash.stderr
+    assert (base_run / "ablations" / "x" / "arms" / "beta-1-s0" / "result.json").exists()
