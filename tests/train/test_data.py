@@ -6,6 +6,7 @@ import torch
 from vqbet_cli.train.data import (
     BatchSampler,
     chunk_indices,
+    episode_pool,
     policy_indices,
     split_episodes,
     step_windows,
@@ -51,3 +52,13 @@ def test_sampler_state_round_trip_continues_the_same_sequence() -> None:
     assert [b.next().tolist() for _ in range(4)] == expected
     assert all(len(batch) == 4 for batch in expected)
     assert torch.is_tensor(state["generator"])
+
+
+def test_episode_pool_is_a_seeded_subset_that_both_stages_split_alike() -> None:
+    assert np.array_equal(episode_pool(10, 1.0, 0), np.arange(10))
+    half = episode_pool(10, 0.5, 3)
+    assert len(half) == 5 and np.array_equal(half, np.sort(np.unique(half)))
+    assert np.array_equal(half, episode_pool(10, 0.5, 3))
+    assert not np.array_equal(half, episode_pool(10, 0.5, 4))
+    train, hold = split_episodes(10, 0.2, 0, half)
+    assert set(train) | set(hold) == set(half) and len(hold) == 1
