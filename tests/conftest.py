@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.train.conftest import TINY_CONFIG, make_store
+
 REPO = Path(__file__).resolve().parents[1]
 PUSHT_ZARR = Path(
     os.environ.get("VQBET_PUSHT_ZARR", REPO.parent / "shared/data/pusht/pusht_cchi_v7_replay.zarr")
@@ -99,3 +101,16 @@ def cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., CliResult]:
         return CliResult(code, captured.out, captured.err)
 
     return invoke
+
+
+# Tiny training data and config (tests/train/conftest.py builds them), for any test folder.
+@pytest.fixture
+def tiny_data(tmp_path: Path) -> Path:
+    return make_store(tmp_path / "tiny.zarr")
+
+
+@pytest.fixture
+def tiny_config(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.yaml"
+    path.write_text(TINY_CONFIG)
+    return path

@@ -3,7 +3,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from vqbet_cli.data.store import EpisodeStore
 
@@ -49,16 +48,4 @@ def make_store(
             store.append_episode(
                 {"obs": obs.astype(np.float32), "action": actions.astype(np.float32)}
             )
-    return path
-
-
-@pytest.fixture
-def tiny_data(tmp_path: Path) -> Path:
-    return make_store(tmp_path / "tiny.zarr")
-
-
-@pytest.fixture
-def tiny_config(tmp_path: Path) -> Path:
-    path = tmp_path / "tiny.yaml"
-    path.write_text(TINY_CONFIG)
     return path

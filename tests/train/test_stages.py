@@ -173,3 +173,14 @@ def test_tokenizer_records_which_code_combinations_its_data_used(
     assert tok.combo_counts is not None and tok.combo_counts.shape == (16,)
     assert int(tok.combo_counts.sum()) == metrics["train"]["chunks"]
     assert int(tok.seen_combinations().sum()) == metrics["train"]["distinct_code_combinations"]
+
+
+def test_code_usage_counted_from_the_data_matches_the_recorded_one(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    from vqbet_cli.train.stages import code_usage_from_data, load_tokenizer
+
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    train_tokenizer(run, cfg)
+    tok, _ = load_tokenizer(run / "tokenizer")
+    assert torch.equal(code_usage_from_data(tok, cfg), tok.combo_counts)
