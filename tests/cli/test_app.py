@@ -23,7 +23,6 @@ TOP_LEVEL = [
     "quickstart",
 ]
 NOT_AVAILABLE = [
-    ["ablate"],
     ["deploy", "--robot", "stretch"],
 ]
 
