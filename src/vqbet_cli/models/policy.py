@@ -70,6 +70,7 @@ class Policy:
         from vqbet_cli.train.stages import resolve_device
 
         self.device = resolve_device(device)
+        self._on_cpu = self.device.type == "cpu"
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
         self.model = copy.deepcopy(model).eval().to(self.device, INFERENCE_DTYPE)
         for module in self.model.inference_modules():
@@ -137,9 +138,12 @@ class Policy:
         uniforms = None
         if self.n_random:
             # Drawn even at temperature 0, so each row's stream advances the same way always.
-            draws = np.stack([rng.random(self.n_random) for rng in self._rngs])
-            uniforms = torch.from_numpy(draws).to(self.device)
-        history = torch.from_numpy(self._history).to(self.device)
+            if len(self._rngs) == 1:
+                draws = self._rngs[0].random(self.n_random)[None]
+            else:
+                draws = np.stack([rng.random(self.n_random) for rng in self._rngs])
+            uniforms = self._to_device(torch.from_numpy(draws))
+        history = self._to_device(torch.from_numpy(self._history))
         graph = self._graph() if uniforms is not None and self.sampling.temperature > 0 else None
         if graph is not None:
             chunks, codes = graph(history, uniforms, self._temperature)
@@ -149,6 +153,10 @@ class Policy:
             )
         self.last_codes = codes.cpu().numpy()
         return chunks.cpu().numpy()
+
+    def _to_device(self, tensor: torch.Tensor) -> torch.Tensor:
+        # On the CPU even a no-op `.to()` costs microseconds per step.
+        return tensor if self._on_cpu else tensor.to(self.device)
 
     def _graph(self) -> Any:
         """The model's sampling path traced and frozen into one graph, built at the first
@@ -198,7 +206,8 @@ class Policy:
         self._filled = min(self._filled + 1, self.chunk)
         k = self._diagonal[: self._filled]
         now = self._chunks[:, k, k]  # (B, filled, A): each past chunk's action for this step
-        return now.mean(axis=1).astype(np.float32)
+        # The sum over the axis then one division: what mean() computes, without its overhead.
+        return (np.add.reduce(now, axis=1) / self._filled).astype(np.float32)
 
     def _act_receding(self) -> np.ndarray:
         horizon = self.sampling.action_horizon or self.chunk
