@@ -6,6 +6,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vqbet_cli.models.tokenizer import combination_index
+
 
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -> torch.Tensor:
     """Mean of -(1 - p_t)^gamma log p_t over rows of logits (N, K) with targets (N,)."""
@@ -129,9 +131,10 @@ class CodeHeads(nn.Module):
         `later`, their distributions), or whether any allowed completion exists (without)."""
         k, layer = self.codebook_size, len(chosen)
         block = allowed.to(like.dtype).reshape(k**layer, k, -1)  # (prefixes, K, completions)
-        prefix = torch.zeros(like.shape[0], dtype=torch.long, device=like.device)
-        for code in chosen:
-            prefix = prefix * k + code
+        if chosen:
+            prefix = combination_index(torch.stack(chosen, dim=-1), k)
+        else:
+            prefix = torch.zeros(like.shape[0], dtype=torch.long, device=like.device)
         rows = block[prefix]  # (N, K, completions)
         if later is None:
             return (rows.sum(-1) > 0).to(like.dtype)
