@@ -41,3 +41,16 @@ def test_variants_that_change_nothing_or_a_baseline_base_are_refused() -> None:
     single = dataclasses.replace(base, tokenizer=dataclasses.replace(base.tokenizer, layers=1))
     with pytest.raises(UsageError, match="single VQ layer"):
         variants_from_options(single, no_residual=True)
+
+
+def test_method_variants_train_each_other_method_on_the_base_config() -> None:
+    from vqbet_cli.ablate.variants import method_variants
+
+    base = RunConfig(data="d.zarr")
+    variants = method_variants(base, ["vqbet", "bc", "diffusion-t"])
+    assert [v.name for v in variants] == ["base", "bc", "diffusion-t"]
+    assert [v.change(base).method for v in variants] == ["vqbet", "bc", "diffusion-t"]
+    with pytest.raises(UsageError):
+        method_variants(base, ["vqbet"])
+    with pytest.raises(UsageError, match="unknown"):
+        method_variants(base, ["gpt5"])

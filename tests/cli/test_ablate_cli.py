@@ -104,3 +104,28 @@ def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path) -> None:
     clash = cli("ablate", "--beta", "2", "--seeds", "1", "--episodes", "1", "--name", "x")
     assert clash.code != 0 and "--force" in clash.stderr
     assert (base_run / "ablations" / "x" / "arms" / "beta-1-s0" / "result.json").exists()
+
+
+def test_other_methods_train_as_arms_without_a_tokenizer(base_run: Path) -> None:
+    from vqbet_cli.ablate.study import Study, prepare, run_study
+    from vqbet_cli.ablate.variants import method_variants
+    from vqbet_cli.train.runs import load_run_config
+
+    cfg = load_run_config(base_run)
+    study = Study(
+        base=base_run,
+        base_cfg=cfg,
+        folder=base_run / "comparisons" / "x",
+        variants=method_variants(cfg, ["bc", "bet"]),
+        seeds=[0],
+        steps=cfg.train.steps,
+        episodes=1,
+        eval_seed=100000,
+    )
+    prepare(study, force=False)
+    arms = {a["variant"]: a for a in run_study(study)}
+    assert set(arms) == {"base", "bc", "bet"}
+    assert not arms["base"]["trained_here"] and arms["bc"]["trained_here"]
+    assert not (study.arm_dir(study.variants[1], 0) / "tokenizer").exists()
+    assert load_run_config(study.arm_dir(study.variants[2], 0)).method == "bet"
+    assert set(arms["bc"]["metrics"]) == {"p2", "p1", "mode_entropy_bits"}

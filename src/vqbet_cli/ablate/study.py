@@ -123,6 +123,7 @@ def _trained_arm(
     total: int,
 ) -> tuple[Path, bool]:
     """The run directory holding the arm's trained policy, training it where needed."""
+    from vqbet_cli.models.methods import get_method
     from vqbet_cli.train.runs import save_run_config
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
@@ -137,7 +138,8 @@ def _trained_arm(
     if announce:
         announce(index + 1, total, variant, seed, "training")
     save_run_config(run, cfg)
-    if not (run / "tokenizer" / "manifest.json").exists():
+    needs_tokenizer = get_method(cfg.method).needs_tokenizer
+    if needs_tokenizer and not (run / "tokenizer" / "manifest.json").exists():
         shared = _shared_tokenizer(study, cfg)
         if shared is not None:
             _copy_tokenizer(shared, run)
@@ -207,7 +209,11 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     model, info = load_policy_folder(source)
     # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
     sampling = default_sampling(study.base, **variant.sampling)
-    if sampling.mask_dead_codes and model.tokenizer.combo_counts is None:
+    if (
+        sampling.mask_dead_codes
+        and getattr(model, "tokenizer", None) is not None
+        and (model.tokenizer.combo_counts is None)
+    ):
         model.tokenizer.combo_counts = code_usage_from_data(model.tokenizer, cfg)
     policy = Policy(model, {**info, "path": str(source)}, sampling, study.device)
     seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))

@@ -167,3 +167,19 @@ def tokenizer_key(cfg: RunConfig) -> str:
     if cfg.data_fraction < 1.0:
         spec["pool_seed"] = cfg.train.seed  # the episode pool follows the training seed
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def method_variants(base: RunConfig, methods: list[str]) -> list[Variant]:
+    """The base run's method first, then each other method trained on the same data with
+    the same budget (each reads its own config section of the base's config)."""
+    from vqbet_cli.models.methods import get_method
+
+    chosen = [base_variant()]
+    for name in methods:
+        get_method(name)  # unknown names are refused, listing the known ones
+        if name == base.method:
+            continue
+        chosen.append(Variant(name, name, lambda cfg, m=name: dataclasses.replace(cfg, method=m)))
+    if len(chosen) == 1:
+        raise UsageError("name at least one method besides the base's")
+    return chosen

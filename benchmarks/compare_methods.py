@@ -1,0 +1,70 @@
+"""Train every method on a base run's data with the base's budget and seeds, evaluate all on
+the same episodes, and rank them by the environment's main metric.
+
+    python benchmarks/compare_methods.py --run runs/bp-n003 \
+        [--methods bc,bet,diffusion-c,diffusion-t] [--seeds 1] [--steps N] [--episodes 100]
+
+The base run's own method (VQ-BeT) is the reference; each other method reads its section
+(`bc:`, `bet:`, `diffusion:`) of the base's config, so set those to the task's shapes. The
+study lives in `<run>/comparisons/<id>/` (table.md, bars.png, results.json, one run per
+arm) and resumes where it stopped when run again, as `vqbet ablate` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from vqbet_cli.ablate.study import Study, prepare, run_study
+from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
+from vqbet_cli.ablate.variants import method_variants
+from vqbet_cli.train.runs import load_run_config
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", required=True)
+    parser.add_argument("--methods", default="bc,bet,diffusion-c,diffusion-t")
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--eval-seed", type=int, default=100000)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+
+    from pathlib import Path
+
+    base = Path(args.run)
+    cfg = load_run_config(base)
+    variants = method_variants(cfg, [m for m in args.methods.split(",") if m])
+    steps = args.steps or cfg.train.steps
+    names = "+".join(v.name for v in variants[1:])
+    study = Study(
+        base=base,
+        base_cfg=cfg,
+        folder=base / "comparisons" / f"{names}_s{args.seeds}_n{steps}_e{args.episodes}",
+        variants=variants,
+        seeds=[cfg.train.seed + i for i in range(args.seeds)],
+        steps=steps,
+        episodes=args.episodes,
+        eval_seed=args.eval_seed,
+        device=args.device,
+    )
+    prepare(study, force=False)
+    arms = run_study(
+        study, lambda i, n, v, s, doing: print(f"arm {i}/{n}: {v.label}, seed {s}: {doing}")
+    )
+    summary = aggregate(arms, [v.name for v in variants])
+    main_metric = summary["metrics"][0]
+    order = sorted(summary["variants"], key=lambda v: -summary["variants"][v][main_metric]["mean"])
+    summary["rank_by_" + main_metric] = order
+    write_outputs(study.folder, study.plan(), summary, arms, "python benchmarks/compare_methods.py")
+    header, rows = table_rows(summary)
+    print(" | ".join(header))
+    for row in rows:
+        print(" | ".join(row))
+    print(json.dumps({"rank_by_" + main_metric: order}))
+
+
+if __name__ == "__main__":
+    main()
