@@ -321,3 +321,35 @@ def test_a_recipe_chooses_the_baseline_and_the_method_option_overrides_it(
     result = cli("train", "--method", "bc", "--run", run, "--resume", "--eval-episodes", 1)
     assert result.code == 0, result.stderr
     assert (run / "policy" / "weights.safetensors").read_bytes() == before
+
+
+DIFFUSION_CONFIG = """\
+diffusion: {obs_window: 2, chunk: 4, hidden: 32, n_layer: 1, n_head: 2, levels: 1, groups: 4,
+  train_steps: 10, inference_steps: 3}
+train: {steps: 8, batch_size: 16, warmup_steps: 2, checkpoint_every: 4, log_every: 4}
+"""
+
+
+@pytest.mark.parametrize("method", ["diffusion-c", "diffusion-t"])
+def test_diffusion_policies_train_load_and_act_through_the_cli(
+    cli, tmp_path: Path, tiny, method: str
+) -> None:
+    import numpy as np
+
+    from vqbet_cli.models.policy import load_policy
+
+    data, _ = tiny
+    config = tmp_path / "diffusion.yaml"
+    config.write_text(DIFFUSION_CONFIG)
+    run = tmp_path / method
+    result = cli("train", "--method", method, "--data", data, "--run", run, "--config", config)
+    assert result.code == 0, result.stderr
+    assert json.loads((run / "manifest.json").read_text())["method"] == method
+    policy = load_policy(run)
+    assert (policy.chunk, policy.obs_window) == (4, 2)
+    action = policy.act(np.full(20, 256.0, np.float32))
+    # Actions come back in the data's units (pixels around 256), not normalised ones.
+    assert action.shape == (2,) and np.isfinite(action).all() and np.abs(action).max() > 50
+    result = cli("eval", "--run", run, "--env", "pusht", "--episodes", 1, "--no-plots", "--json")
+    assert result.code == 0, result.stderr
+    assert json.loads(result.stdout)["episodes"] == 1
