@@ -184,3 +184,25 @@ def test_code_usage_counted_from_the_data_matches_the_recorded_one(
     train_tokenizer(run, cfg)
     tok, _ = load_tokenizer(run / "tokenizer")
     assert torch.equal(code_usage_from_data(tok, cfg), tok.combo_counts)
+
+
+def test_code_usage_is_recounted_from_the_same_data_only(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    from vqbet_cli.train.stages import ensure_code_usage, load_policy_folder
+
+    run = _train_all(tmp_path, tiny_data, tiny_config)
+    model, _ = load_policy_folder(run)
+    recorded = model.tokenizer.combo_counts
+    model.tokenizer.combo_counts = None  # as a tokenizer made before the record loads
+    ensure_code_usage(model, run)
+    assert torch.equal(model.tokenizer.combo_counts, recorded)
+    # Other data under the same path: its fingerprint differs, so nothing is counted.
+    make_store(tiny_data.parent / "other.zarr", seed=5)
+    import shutil
+
+    shutil.rmtree(tiny_data)
+    shutil.move(tiny_data.parent / "other.zarr", tiny_data)
+    model.tokenizer.combo_counts = None
+    ensure_code_usage(model, run)
+    assert model.tokenizer.combo_counts is None

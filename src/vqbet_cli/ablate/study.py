@@ -202,19 +202,15 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.models.policy import Policy, default_sampling
     from vqbet_cli.train.evaluation import evaluation_env
     from vqbet_cli.train.runs import load_run_config
-    from vqbet_cli.train.stages import code_usage_from_data, load_policy_folder
+    from vqbet_cli.train.stages import ensure_code_usage, load_policy_folder
 
     cfg = load_run_config(source)
     env = evaluation_env(EpisodeStore.open(cfg.data).env)
     model, info = load_policy_folder(source)
     # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
     sampling = default_sampling(study.base, **variant.sampling)
-    if (
-        sampling.mask_dead_codes
-        and getattr(model, "tokenizer", None) is not None
-        and (model.tokenizer.combo_counts is None)
-    ):
-        model.tokenizer.combo_counts = code_usage_from_data(model.tokenizer, cfg)
+    if sampling.mask_dead_codes:
+        ensure_code_usage(model, source)
     policy = Policy(model, {**info, "path": str(source)}, sampling, study.device)
     seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
     summary = summarise(env, seeds, run_episodes(policy, env, seeds))

@@ -291,6 +291,7 @@ def load_policy(
     "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
     """
     from vqbet_cli.train.stages import (
+        ensure_code_usage,
         load_best_model,
         load_checkpoint_model,
         load_policy_folder,
@@ -302,9 +303,13 @@ def load_policy(
     checkpoint = parse_checkpoint(checkpoint)
     if checkpoint == "best":
         model, info = load_best_model(root)
-        return Policy(model, {**info, "path": f"{root}@best"}, sampling, device)
-    if checkpoint is not None:
+        where = f"{root}@best"
+    elif checkpoint is not None:
         model, info = load_checkpoint_model(root, checkpoint)
-        return Policy(model, {**info, "path": f"{root}@step{checkpoint}"}, sampling, device)
-    model, info = load_policy_folder(root)
-    return Policy(model, {**info, "path": str(root)}, sampling, device)
+        where = f"{root}@step{checkpoint}"
+    else:
+        model, info = load_policy_folder(root)
+        where = str(root)
+    if sampling.mask_dead_codes:
+        ensure_code_usage(model, root)
+    return Policy(model, {**info, "path": where}, sampling, device)

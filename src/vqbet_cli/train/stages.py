@@ -187,6 +187,24 @@ def code_usage_from_data(tok: ActionTokenizer, cfg: RunConfig) -> torch.Tensor:
     return tok.count_combinations(tok.encode(torch.from_numpy(chunks).to(torch.float32)))
 
 
+def ensure_code_usage(model: torch.nn.Module, root: Path) -> None:
+    """Give a VQ-BeT policy's tokenizer its code-combination counts where its artefact
+    predates them, counted from the data it was trained on, when that data is here and
+    still the same (its fingerprint). Otherwise leave it: masking then refuses clearly."""
+    from vqbet_cli.data.store import EpisodeStore
+
+    tok = getattr(model, "tokenizer", None)
+    if tok is None or tok.combo_counts is not None:
+        return
+    manifest = read_manifest(Path(root) / TOKENIZER, "tokenizer", verify=False)
+    data = manifest.get("data")
+    if not data or not Path(data).exists():
+        return
+    if EpisodeStore.open(data).fingerprint() != manifest.get("data_fingerprint"):
+        return
+    tok.combo_counts = code_usage_from_data(tok, load_run_config(root))
+
+
 def _episode_rows(demos: Demonstrations, episodes: np.ndarray) -> np.ndarray:
     """Global step indices of the chosen episodes (the normalisers see training data only)."""
     windows = step_windows(demos.episode_ends, episodes)
