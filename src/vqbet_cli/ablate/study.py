@@ -146,7 +146,7 @@ def _trained_arm(
         else:
             train_tokenizer(run, cfg, study.device)
             _remember_tokenizer(study, cfg, run)
-    resume = any((run / "policy" / "checkpoints").glob("*")) if (run / "policy").exists() else False
+    resume = any((run / "policy" / "checkpoints").glob("*"))  # an interrupted arm continues
     train_policy(run, cfg, study.device, resume=resume)
     return run, True
 
@@ -199,19 +199,15 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
     from vqbet_cli.evaluate.stats import metric_mean
-    from vqbet_cli.models.policy import Policy, default_sampling
+    from vqbet_cli.models.policy import default_sampling, load_policy
     from vqbet_cli.train.evaluation import evaluation_env
     from vqbet_cli.train.runs import load_run_config
-    from vqbet_cli.train.stages import ensure_code_usage, load_policy_folder
 
     cfg = load_run_config(source)
     env = evaluation_env(EpisodeStore.open(cfg.data).env)
-    model, info = load_policy_folder(source)
     # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
     sampling = default_sampling(study.base, **variant.sampling)
-    if sampling.mask_dead_codes:
-        ensure_code_usage(model, source)
-    policy = Policy(model, {**info, "path": str(source)}, sampling, study.device)
+    policy = load_policy(source, device=study.device, sampling=sampling)
     seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
     summary = summarise(env, seeds, run_episodes(policy, env, seeds))
     headline = {m: metric_mean(summary.get(m)) for m in get_spec(env).headline}

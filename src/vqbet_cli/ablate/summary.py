@@ -52,24 +52,17 @@ def _number(value: Any) -> float:
     return float("nan") if value is None else float(value)
 
 
-def _cell(stat: dict[str, Any], digits: int = 3) -> str:
-    mean, low, high = stat["mean"], stat["ci95_low"], stat["ci95_high"]
-    if not math.isfinite(mean):
-        return "n/a"
-    if not (math.isfinite(low) and math.isfinite(high)):
-        return f"{mean:.{digits}f}"
-    return f"{mean:.{digits}f} ({low:.{digits}f} .. {high:.{digits}f})"
-
-
-def _delta_cell(stat: dict[str, Any] | None, digits: int = 3) -> str:
+def _cell(stat: dict[str, Any] | None, signed: bool = False, digits: int = 3) -> str:
+    """ "mean (low .. high)", the interval left out where undefined; signed for differences."""
     if stat is None:
         return "—"
     mean, low, high = stat["mean"], stat["ci95_low"], stat["ci95_high"]
     if not math.isfinite(mean):
         return "n/a"
-    text = f"{mean:+.{digits}f}"
+    form = f"{'+' if signed else ''}.{digits}f"
+    text = format(mean, form)
     if math.isfinite(low) and math.isfinite(high):
-        text += f" ({low:+.{digits}f} .. {high:+.{digits}f})"
+        text += f" ({format(low, form)} .. {format(high, form)})"
     return text
 
 
@@ -87,7 +80,7 @@ def table_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
             [
                 entry["label"],
                 _cell(entry[main]),
-                _delta_cell(entry[main].get("delta")) if name != BASE else "—",
+                _cell(entry[main].get("delta"), signed=True) if name != BASE else "—",
                 *(_cell(entry[m]) for m in metrics[1:]),
             ]
         )
