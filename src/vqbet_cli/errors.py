@@ -51,6 +51,12 @@ class NetworkError(VqbetError):
     exit_code = 6
 
 
+class RobotError(VqbetError):
+    """A robot that cannot be reached, is not ready, or stopped for safety."""
+
+    exit_code = 7
+
+
 class NotAvailableError(VqbetError):
     """A command of the tool's surface that this version does not implement yet."""
 

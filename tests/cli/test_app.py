@@ -22,9 +22,6 @@ TOP_LEVEL = [
     "zoo",
     "quickstart",
 ]
-NOT_AVAILABLE = [
-    ["deploy", "--robot", "stretch"],
-]
 
 
 def _command_paths() -> list[list[str]]:
@@ -58,14 +55,6 @@ def test_every_command_has_help_with_an_example(cli, path: list[str]) -> None:
         command = command.commands[name]
     if not hasattr(command, "commands"):
         assert "Example:" in result.stdout
-
-
-@pytest.mark.parametrize("args", NOT_AVAILABLE, ids=lambda a: " ".join(a[:2]))
-def test_unbuilt_commands_say_so_in_one_line(cli, args: list[str]) -> None:
-    result = cli(*args)
-    assert result.code == 69
-    assert result.stderr.count("\n") == 1
-    assert "not available in this version yet" in result.stderr
 
 
 def test_help_imports_no_heavy_module() -> None:

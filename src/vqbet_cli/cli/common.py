@@ -1,4 +1,4 @@
-"""What every command module shares: consoles, progress bars, JSON output, missing commands."""
+"""What every command module shares: consoles, progress bars, JSON output, option help."""
 
 from __future__ import annotations
 
@@ -20,8 +20,7 @@ from rich.progress import (
 
 from vqbet_cli.console import err, out
 
-__all__ = ["NOT_YET", "err", "not_available", "out", "print_json", "progress_bar"]
-from vqbet_cli.errors import NotAvailableError
+__all__ = ["err", "out", "print_json", "progress_bar"]
 
 
 def print_json(payload: Any) -> None:
@@ -63,15 +62,6 @@ class _ProgressHandle:
     def update(self, completed: float, total: float | None = None) -> None:
         self._bar.update(self._task, completed=completed, total=total)
 
-
-def not_available(command: str, what: str) -> NotAvailableError:
-    """The error of a command that belongs to the tool but is not built in this version."""
-    return NotAvailableError(
-        f"`vqbet {command}` is not available in this version yet ({what}); see docs/roadmap.md"
-    )
-
-
-NOT_YET = "[bold yellow]Not available in this version yet[/] (see docs/roadmap.md)."
 
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
 

@@ -1,0 +1,1 @@
+"""Robots for closed-loop deployment: the interface, drivers, safety limits and the loop."""

@@ -1,0 +1,363 @@
+"""The fixed-rate control loop of `vqbet deploy`.
+
+Each tick: read the robot, ask the policy, and send the limited action, then sleep to the
+next tick of the `hz` grid. A tick whose read + inference overran its deadline (default:
+the period) is a deadline miss, handled by `on_miss`:
+- `hold`: the late action is dropped and the last applied one sent again;
+- `skip`: nothing is sent this tick;
+- `stop`: the late action is sent, but `max_misses` misses in a row stop the robot.
+A watchdog stops the robot if the loop goes silent (a stalled policy or driver) for longer
+than `watchdog_s`. Ctrl-C (and SIGTERM, see `sigterm_as_interrupt`) stops the robot first,
+then records the interrupted episode and closes the recording.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vqbet_cli.errors import UsageError
+from vqbet_cli.robots.interface import Robot
+from vqbet_cli.robots.recording import STOP_REASONS, DeployRecording, StepLog
+from vqbet_cli.robots.watchdog import Watchdog
+
+MISS_POLICIES = ("hold", "skip", "stop")
+WARM_UP_CALLS = 3
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class LoopConfig:
+    hz: float = 10.0
+    episodes: int = 1
+    seed: int = 100000  # episode i is named (and, simulated, reset) with seed + i
+    max_seconds: float | None = None  # per episode
+    max_steps: int | None = None  # per episode
+    on_miss: str = "hold"
+    max_misses: int = 3
+    deadline_s: float | None = None  # default: one period
+    watchdog_s: float | None = None  # default: max(0.5 s, 5 periods)
+    dry_run: bool = False
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.hz
+
+    def validate(self) -> None:
+        if not self.hz > 0:
+            raise UsageError("--hz must be > 0")
+        if self.episodes < 1:
+            raise UsageError("--episodes must be >= 1")
+        if self.on_miss not in MISS_POLICIES:
+            raise UsageError(f"--on-miss must be one of {', '.join(MISS_POLICIES)}")
+        if self.max_misses < 1:
+            raise UsageError("--max-misses must be >= 1")
+        for name in ("max_seconds", "max_steps", "deadline_s", "watchdog_s"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise UsageError(f"{name.replace('_', '-')} must be > 0")
+        if self.watchdog_timeout <= self.period:
+            raise UsageError("the watchdog timeout must be longer than one control period")
+
+    @property
+    def deadline(self) -> float:
+        return self.deadline_s if self.deadline_s is not None else self.period
+
+    @property
+    def watchdog_timeout(self) -> float:
+        return self.watchdog_s if self.watchdog_s is not None else max(0.5, 5 * self.period)
+
+
+@dataclass
+class EpisodeLog:
+    seed: int
+    steps: list[StepLog] = field(default_factory=list)
+    reason: str = "done"
+    misses: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def meta(self) -> dict[str, Any]:
+        """Per-episode metadata of the recording."""
+        return {
+            "seed": np.int64(self.seed),
+            "stop_reason": np.int64(STOP_REASONS.index(self.reason)),
+            "deadline_misses": np.int64(self.misses),
+            "limit_hits": np.int64(sum(s.limit_hits for s in self.steps)),
+            "success": np.bool_(bool(self.info.get("success", False))),
+        }
+
+
+@dataclass
+class DeploySummary:
+    robot: str
+    hz: float
+    dry_run: bool
+    episodes: list[EpisodeLog] = field(default_factory=list)
+    limit_activations: dict[str, int] = field(default_factory=dict)
+    runstop_blocks: int = 0
+    recording: str | None = None
+    watchdog_fired: bool = False
+    stopped_by: str | None = None  # what ended the whole run early, if anything
+    env_metrics: dict[str, Any] = field(default_factory=dict)  # simulated robots
+
+    def as_dict(self) -> dict[str, Any]:
+        steps = [s for e in self.episodes for s in e.steps]
+        periods = [s.period_ms for s in steps if s.period_ms > 0]
+        jitter = [abs(p - 1000.0 / self.hz) for p in periods]
+        return {
+            "robot": self.robot,
+            "hz": self.hz,
+            "dry_run": self.dry_run,
+            "episodes": len(self.episodes),
+            "steps": len(steps),
+            "sent": sum(s.sent for s in steps),
+            "inference_ms": _percentiles([s.inference_ms for s in steps]),
+            "period_ms": _percentiles(periods),
+            "jitter_ms_p99": _percentiles(jitter)["p99"],
+            "deadline_misses": sum(e.misses for e in self.episodes),
+            "limit_activations": dict(sorted(self.limit_activations.items())),
+            "limit_activations_total": sum(self.limit_activations.values()),
+            "runstop_blocks": self.runstop_blocks,
+            "watchdog_fired": self.watchdog_fired,
+            "stopped_by": self.stopped_by,
+            "recording": self.recording,
+            "per_episode": [
+                {
+                    "seed": e.seed,
+                    "steps": len(e.steps),
+                    "reason": e.reason,
+                    "misses": e.misses,
+                    **e.info,
+                }
+                for e in self.episodes
+            ],
+            **({"env_metrics": self.env_metrics} if self.env_metrics else {}),
+        }
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": 0.0, "p99": 0.0}
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99))}
+
+
+class DeployInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during deployment: the robot was stopped, the recording closed."""
+
+    def __init__(self, summary: DeploySummary) -> None:
+        where = f"; recording in {summary.recording}" if summary.recording else ""
+        super().__init__(f"interrupted: robot stopped{where}")
+        self.summary = summary
+
+
+class _RunEnded(Exception):
+    """Internal: a safety stop that ends the whole run (watchdog, deadline misses)."""
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Treat SIGTERM like Ctrl-C while deploying, so the same stop path runs."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt("terminated")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_deployment(
+    robot: Robot,
+    policy: Any,
+    cfg: LoopConfig,
+    recording: DeployRecording | None = None,
+    progress: Progress | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> DeploySummary:
+    """Run `cfg.episodes` episodes of `policy` on the connected `robot`.
+
+    Raises DeployInterrupted on Ctrl-C, with the robot stopped and the recording closed.
+    A watchdog or deadline stop ends the run early; `summary.stopped_by` says which."""
+    cfg.validate()
+    summary = DeploySummary(robot=robot.spec.name, hz=cfg.hz, dry_run=cfg.dry_run)
+    _warm_up(policy, robot)
+    watchdog = Watchdog(cfg.watchdog_timeout, robot.stop)
+    episode: EpisodeLog | None = None
+    try:
+        with watchdog:
+            for index in range(cfg.episodes):
+                episode = EpisodeLog(seed=cfg.seed + index)
+                summary.episodes.append(episode)
+                try:
+                    _run_episode(robot, policy, cfg, episode, summary, watchdog, clock, sleep)
+                finally:
+                    episode.info = robot.episode_info()
+                robot.stop()
+                if recording is not None:
+                    recording.add_episode(episode.steps, episode.meta())
+                if progress:
+                    progress(index + 1, cfg.episodes)
+    except _RunEnded:
+        robot.stop()
+        assert episode is not None
+        if recording is not None:
+            recording.add_episode(episode.steps, episode.meta())
+    except KeyboardInterrupt:
+        robot.stop()  # first: nothing may move while the recording is written
+        if episode is not None:
+            episode.reason = "interrupted"
+            if recording is not None:
+                recording.add_episode(episode.steps, episode.meta())
+        _finish(summary, robot, recording)
+        raise DeployInterrupted(summary) from None
+    except BaseException:
+        robot.stop()
+        # An error ends the run, but what was recorded up to it is kept for diagnosis.
+        if episode is not None:
+            episode.reason = "error"
+            if recording is not None:
+                recording.add_episode(episode.steps, episode.meta())
+        _finish(summary, robot, recording)
+        raise
+    _finish(summary, robot, recording)
+    summary.watchdog_fired = watchdog.fired
+    return summary
+
+
+def _warm_up(policy: Any, robot: Robot) -> None:
+    """Untimed predictions: the policy builds and optimises its fast path (the graph
+    executor specialises over its first calls) before the clock runs."""
+    policy.reset(1)
+    for _ in range(WARM_UP_CALLS):
+        policy.act(np.zeros(robot.spec.state_dim, dtype=np.float32))
+
+
+def _run_episode(
+    robot: Robot,
+    policy: Any,
+    cfg: LoopConfig,
+    episode: EpisodeLog,
+    summary: DeploySummary,
+    watchdog: Watchdog,
+    clock: Callable[[], float],
+    sleep: Callable[[float], None],
+) -> None:
+    robot.begin_episode(episode.seed)
+    # Each episode samples from its own stream, keyed by its seed as in `vqbet eval`.
+    policy.reset(1, keys=[episode.seed])
+    watchdog.beat()
+    start = next_tick = clock()
+    previous_tick: float | None = None
+    last_sent: np.ndarray | None = None
+    misses_in_row = 0
+    while True:
+        if robot.episode_done():
+            episode.reason = "done"
+            return
+        if cfg.max_steps is not None and len(episode.steps) >= cfg.max_steps:
+            episode.reason = "max_steps"
+            return
+        tick = clock()
+        if cfg.max_seconds is not None and tick - start >= cfg.max_seconds:
+            episode.reason = "max_seconds"
+            return
+        watchdog.beat()
+        obs = robot.get_observation()
+        t0 = clock()
+        wanted = np.asarray(policy.act(obs.state), dtype=np.float64)
+        inference = clock() - t0
+        watchdog.beat()
+        if watchdog.fired:
+            episode.reason = "watchdog"
+            summary.watchdog_fired = True
+            summary.stopped_by = f"watchdog: the loop was silent for {watchdog.stalled_s:.2f} s"
+            raise _RunEnded
+        late = clock() - tick > cfg.deadline
+        to_send: np.ndarray | None = wanted
+        if late:
+            episode.misses += 1
+            misses_in_row += 1
+            if cfg.on_miss == "hold":
+                to_send = last_sent
+            elif cfg.on_miss == "skip":
+                to_send = None
+            elif misses_in_row >= cfg.max_misses:
+                episode.reason = "deadline"
+                summary.stopped_by = f"{misses_in_row} deadline misses in a row"
+                raise _RunEnded
+        else:
+            misses_in_row = 0
+        applied, hits, sent = _command(
+            robot,
+            to_send if to_send is not None else wanted,
+            cfg,
+            send=to_send is not None,
+            summary=summary,
+        )
+        for hit in hits:
+            summary.limit_activations[hit] = summary.limit_activations.get(hit, 0) + 1
+        if sent:
+            last_sent = applied
+        episode.steps.append(
+            StepLog(
+                obs=np.asarray(obs.state, dtype=np.float32),
+                policy_action=wanted,
+                action=applied,
+                sent=sent,
+                timestamp=tick - start,
+                inference_ms=inference * 1000,
+                period_ms=0.0 if previous_tick is None else (tick - previous_tick) * 1000,
+                limit_hits=len(hits),
+                late=late,
+                frames=obs.frames,
+            )
+        )
+        previous_tick = tick
+        next_tick += cfg.period
+        wait = next_tick - clock()
+        if wait > 0:
+            sleep(wait)
+        elif wait < -cfg.period:
+            next_tick = clock()  # far behind: restart the grid instead of bursting
+
+
+def _command(
+    robot: Robot, action: np.ndarray, cfg: LoopConfig, *, send: bool, summary: DeploySummary
+) -> tuple[np.ndarray, list[str], bool]:
+    """Limit `action` and send it unless this is a dry run, a skipped tick or a runstop."""
+    if not send or cfg.dry_run:
+        limited, hits = robot.limit(action)
+        return limited, (hits if send else []), False
+    applied, hits = robot.send_action(action)
+    if applied is None:  # the runstop is engaged
+        summary.runstop_blocks += 1
+        limited, _ = robot.limit(action)
+        return limited, hits, False
+    return applied, hits, True
+
+
+def _finish(summary: DeploySummary, robot: Robot, recording: DeployRecording | None) -> None:
+    if recording is not None:
+        path = recording.close()
+        summary.recording = str(path) if path is not None else None
+    outcomes = getattr(robot, "outcomes", None)
+    env = getattr(robot, "env_name", None)
+    if outcomes and env:
+        from vqbet_cli.envs.registry import get_spec, resolve_target
+
+        spec = get_spec(env)
+        if spec.metrics:
+            summary.env_metrics = resolve_target(spec.metrics)(outcomes)
