@@ -238,3 +238,67 @@ def test_robot_config_overrides_the_shipped_one(fake_stretch, tmp_path: Path) ->
 
     with pytest.raises(UsageError, match="unknown stretch options"):
         make_robot("stretch", path)
+
+
+class _StretchPolicy:
+    """A policy of Stretch's shapes that stalls or is interrupted at a chosen call."""
+
+    obs_dim, action_dim, env = 7, 5, None
+
+    def __init__(self, at: int, stall_s: float = 0.0, interrupt: bool = False) -> None:
+        self.at, self.stall_s, self.interrupt = at, stall_s, interrupt
+        self.calls, self.live = 0, False
+
+    def reset(self, batch_size: int = 1, keys=None) -> None:
+        self.calls, self.live = 0, keys is not None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if self.live and self.calls == self.at:
+            if self.interrupt:
+                raise KeyboardInterrupt
+            import time
+
+            time.sleep(self.stall_s)
+        self.calls += 1
+        return np.array([0.005, 0.0, 0.0, 0.0, 0.5])
+
+
+def _stretch_deploy(policy: _StretchPolicy, tmp_path: Path, closed: list[int]):
+    from vqbet_cli.robots.loop import LoopConfig, run_deployment
+    from vqbet_cli.robots.recording import DeployRecording
+
+    class Recording(DeployRecording):
+        def close(self):
+            closed.append(len(FakeStretch.instances[-1].log))  # log length at closing
+            return super().close()
+
+    recording = Recording(tmp_path / "rec.zarr", env="stretch", hz=50, force=False, attrs={})
+    with make_robot("stretch") as robot:
+        return run_deployment(
+            robot, policy, LoopConfig(hz=50.0, max_steps=40, watchdog_s=0.2), recording
+        )
+
+
+def test_watchdog_stops_the_stretch_during_a_stalled_policy(fake_stretch, tmp_path: Path) -> None:
+    summary = _stretch_deploy(_StretchPolicy(at=4, stall_s=0.6), tmp_path, [])
+    hw = FakeStretch.instances[-1]
+    stops = [i for i, e in enumerate(hw.log) if e[:2] == ("base", "set_velocity")]
+    translations = [i for i, e in enumerate(hw.log) if e[1] == "translate_by"]
+    assert summary.watchdog_fired and len(translations) == 4
+    assert stops and stops[0] > translations[-1]  # stopped after the last command, mid-stall
+
+
+def test_ctrl_c_stops_the_stretch_before_the_recording_closes(fake_stretch, tmp_path) -> None:
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.data.validate import validate_store
+    from vqbet_cli.robots.loop import DeployInterrupted
+
+    closed: list[int] = []
+    with pytest.raises(DeployInterrupted):
+        _stretch_deploy(_StretchPolicy(at=3, interrupt=True), tmp_path, closed)
+    hw = FakeStretch.instances[-1]
+    first_stop = next(i for i, e in enumerate(hw.log) if e[:2] == ("base", "set_velocity"))
+    assert first_stop < closed[0]  # the robot was stopped before the recording closed
+    assert not any(e[1] == "translate_by" for e in hw.log[first_stop:])
+    assert validate_store(tmp_path / "rec.zarr") == []
+    assert EpisodeStore.open(tmp_path / "rec.zarr").n_steps == 3
