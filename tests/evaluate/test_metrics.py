@@ -48,3 +48,12 @@ def test_pusht_metrics_use_last_and_peak_coverage() -> None:
         "coverage": 0.5,
         "is_success": False,
     }
+
+
+def test_kitchen_metrics_count_tasks_per_episode() -> None:
+    from vqbet_cli.evaluate.metrics import kitchen_metrics
+
+    episodes = [_episode(tasks_done=d) for d in (4, 4, 3, 1, 0)]
+    m = kitchen_metrics(episodes)
+    assert m["tasks_mean"]["mean"] == pytest.approx(12 / 5)
+    assert [m[f"p{k}"]["mean"] for k in range(1, 5)] == pytest.approx([0.8, 0.6, 0.6, 0.4])

@@ -69,3 +69,16 @@ def test_outcome_summary_entropy_of_known_distributions() -> None:
     assert skewed["entropy_bits"] == pytest.approx(expected)
     assert skewed["counts"] == {"a": 3, "b": 1}
     assert outcome_summary([None, None])["entropy_bits"] == 0.0
+
+
+def test_kitchen_labels_agree_between_rollouts_and_data() -> None:
+    from vqbet_cli.envs.kitchen import order_mode
+    from vqbet_cli.evaluate.outcomes import kitchen_data_outcome, kitchen_outcome
+
+    order = ["kettle", "microwave", "top burner", "light switch"]
+    mode = order_mode(order)
+    label = "kettle > microwave > top burner > light switch"
+    assert kitchen_outcome({"mode": mode, "tasks_done": 4}) == label
+    assert kitchen_data_outcome({}, {"env_mode": mode}) == label
+    assert kitchen_outcome({"mode": -1, "tasks_done": 3}) is None
+    assert kitchen_data_outcome({}, {}) is None

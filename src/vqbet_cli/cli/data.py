@@ -127,10 +127,15 @@ def validate(
 @app.command("import")
 def import_data(
     source: Path = typer.Argument(..., help="The dataset to import.", show_default=False),
-    fmt: str = typer.Option(..., "--format", help="Source format: diffusion-policy or npz."),
+    fmt: str = typer.Option(
+        ..., "--format", help="Source format: diffusion-policy, npz, bet-kitchen or d4rl."
+    ),
     dest: Path = typer.Option(..., "--out", help="The episode store to write (.zarr)."),
     env: str = typer.Option(None, "--env", help="Environment name to record (npz only)."),
     fps: float = typer.Option(None, "--fps", help="Control rate to record (npz only)."),
+    layout: str = typer.Option(
+        None, "--layout", help="bet-kitchen: auto, time-major or episode-major (default auto)."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     """Import a foreign dataset into an episode store, checking every value on the way.
@@ -138,6 +143,9 @@ def import_data(
     diffusion-policy: a Diffusion Policy replay buffer; PushT buffers also get `obs`, the 9
     keypoints flattened (x0, y0, x1, y1, ...) followed by the agent x, y (20 numbers).
     npz: time-major arrays plus `episode_ends` (cumulative) or `episode_lengths`.
+    bet-kitchen: a folder with the relay-kitchen arrays (observations_seq.npy, actions_seq.npy,
+    existence_mask.npy); d4rl: a D4RL or Minari Franka Kitchen HDF5 file (needs h5py). Both
+    give the 30-number kitchen state as `obs` and the 9-number `action`.
 
     Example: vqbet data import ../shared/data/pusht/pusht_cchi_v7_replay.zarr
     --format diffusion-policy --out pusht.zarr
@@ -151,6 +159,10 @@ def import_data(
         extra = {"env": env, "fps": fps}
     elif env or fps:
         raise UsageError("--env and --fps apply to --format npz only")
+    if layout is not None:
+        if fmt != "bet-kitchen":
+            raise UsageError("--layout applies to --format bet-kitchen only")
+        extra["layout"] = layout
     with progress_bar("importing", total=None) as bar:
         result = importer(
             source, dest, force=force, progress=lambda done, total: bar.update(done, total), **extra

@@ -6,7 +6,7 @@ temporary folder that becomes the destination only when everything succeeded.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,12 +27,19 @@ class ImportResult:
     keys: list[str]
 
 
-def _check_finite(episode: dict[str, np.ndarray], index: int, source: Path) -> None:
+def _check_finite(
+    episode: dict[str, np.ndarray],
+    index: int,
+    source: Path,
+    where: Mapping[str, str] | None = None,
+) -> None:
+    """Refuse non-finite values; `where` names the source array of a key (else data/<key>)."""
     for key, value in episode.items():
         if value.dtype.kind == "f" and not np.isfinite(value).all():
             step = int(np.flatnonzero(~np.isfinite(value.reshape(len(value), -1)).all(axis=1))[0])
+            name = (where or {}).get(key, f"data/{key}")
             raise DataError(
-                f"{source}: data/{key} holds NaN or inf in episode {index} at step {step}; "
+                f"{source}: {name} holds NaN or inf in episode {index} at step {step}; "
                 "nothing was written"
             )
 
@@ -159,6 +166,10 @@ IMPORTERS: dict[str, Callable[..., ImportResult]] = {
 
 
 def get_importer(name: str) -> Callable[..., ImportResult]:
-    if name not in IMPORTERS:
-        raise UnknownNameError("import format", name, list(IMPORTERS))
-    return IMPORTERS[name]
+    # The kitchen importers live in their own module, which imports this one.
+    from vqbet_cli.data.kitchen_import import KITCHEN_IMPORTERS
+
+    importers = {**IMPORTERS, **KITCHEN_IMPORTERS}
+    if name not in importers:
+        raise UnknownNameError("import format", name, list(importers))
+    return importers[name]

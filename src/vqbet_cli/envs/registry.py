@@ -75,6 +75,21 @@ ENVS: dict[str, EnvSpec] = {
             score="n_placed",
             headline=("p2", "p1", "mode_entropy_bits"),
         ),
+        EnvSpec(
+            name="kitchen",
+            entry_point="vqbet_cli.envs.kitchen:KitchenEnv",
+            gym_id="vqbet/Kitchen-v0",
+            description=(
+                "Franka Kitchen (gymnasium-robotics): 4 of 7 tasks in any order, 30-d state"
+            ),
+            expert="vqbet_cli.envs.kitchen_expert:make_expert",
+            metrics="vqbet_cli.evaluate.metrics:kitchen_metrics",
+            outcome="vqbet_cli.evaluate.outcomes:kitchen_outcome",
+            data_outcome="vqbet_cli.evaluate.outcomes:kitchen_data_outcome",
+            main_metric="tasks_mean",
+            score="tasks_done",
+            headline=("tasks_mean", "p4", "entropy_bits"),
+        ),
     )
 }
 

@@ -48,3 +48,14 @@ def blockpush_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
         "mode_counts": counts,
         "mode_entropy_bits": entropy_bits(counts),
     }
+
+
+def kitchen_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
+    """Tasks completed per episode (of 4): their mean, and p1..p4, the share of episodes
+    that completed at least k tasks."""
+    done = np.array([int(e.final_info.get("tasks_done", 0)) for e in episodes], dtype=np.float64)
+    n = len(episodes)
+    metrics: dict[str, Any] = {"tasks_mean": mean_interval(done)}
+    for k in range(1, 5):
+        metrics[f"p{k}"] = proportion_interval(int((done >= k).sum()), n)
+    return metrics

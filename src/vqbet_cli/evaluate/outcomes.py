@@ -61,6 +61,22 @@ def blockpush_data_outcome(arrays: Mapping[str, np.ndarray], meta: Mapping[str, 
     return mode_name(mode) if 0 <= mode < N_MODES else None
 
 
+def kitchen_outcome(final_info: Mapping[str, Any]) -> str | None:
+    """A Kitchen rollout's label: the order of its 4 tasks, once all 4 are done."""
+    from vqbet_cli.envs.kitchen import mode_name
+
+    mode = int(final_info.get("mode", -1))
+    return mode_name(mode) if mode >= 0 else None
+
+
+def kitchen_data_outcome(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str | None:
+    """A collected Kitchen demo's label: the order the environment saw (`meta/env_mode`)."""
+    from vqbet_cli.envs.kitchen import ORDERS, mode_name
+
+    mode = int(meta.get("env_mode", -1)) if "env_mode" in meta else -1
+    return mode_name(mode) if 0 <= mode < len(ORDERS) else None
+
+
 def outcome_summary(labels: Sequence[str | None]) -> dict[str, Any]:
     """Counts of each label of the completed episodes and the entropy of their distribution."""
     counts = Counter(label for label in labels if label is not None)

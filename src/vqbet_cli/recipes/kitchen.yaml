@@ -1,0 +1,24 @@
+# Franka Kitchen at the paper's size (VQ-BeT's hyper-parameter table): observation window 10,
+# action chunk 1, 16 codes per layer, latent 512, GPT 6 layers / 6 heads / 120 wide, beta 0.1.
+# The training budget is cut to what a 2-core CPU trains in under an hour (the paper: 1000
+# epochs at lr 5.5e-5 on a GPU). Used for zoo:kitchen.
+tokenizer:
+  chunk: 1
+  layers: 2
+  codebook_size: 16
+  latent_dim: 512
+  hidden_dim: 128
+  steps: 3000
+  batch_size: 1024
+  holdout_fraction: 0.05
+policy:
+  obs_window: 10
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  beta: 0.1
+train:
+  steps: 15000
+  batch_size: 256
+  lr: 0.0003
+  checkpoint_every: 1000
