@@ -456,3 +456,17 @@ def test_cli_imports_both_formats(cli, tmp_path: Path) -> None:
     result = cli("data", "import", hdf5, "--format", "d4rl", "--out", dest, "--force")
     assert result.code == 0, result.stderr
     assert "2 episodes, 10 steps" in result.stdout
+
+
+def test_cli_layout_option(cli, tmp_path: Path) -> None:
+    # Equal lengths: the mask fits both layouts, and --layout settles it.
+    src = write_bet_folder(tmp_path / "kitchen", _episodes([4, 4], 30))
+    dest = tmp_path / "k.zarr"
+    ambiguous = cli("data", "import", src, "--format", "bet-kitchen", "--out", dest)
+    assert ambiguous.code == 3 and "--layout" in ambiguous.stderr
+    settled = cli(
+        "data", "import", src, "--format", "bet-kitchen", "--out", dest, "--layout", "time-major"
+    )
+    assert settled.code == 0, settled.stderr
+    wrong = cli("data", "import", src, "--format", "npz", "--out", dest, "--layout", "auto")
+    assert wrong.code == 2 and "bet-kitchen only" in wrong.stderr
