@@ -26,7 +26,11 @@ def test_the_observation_is_the_datasets_30_number_state() -> None:
     np.testing.assert_allclose(obs[:9], env.data.qpos[:9], atol=5e-3)
     np.testing.assert_allclose(obs[9:], env.data.qpos[9:30], atol=5e-3)
     assert info == {
-        "completed": [], "n_completed": 0, "tasks_done": 0, "mode": -1, "is_success": False,
+        "completed": [],
+        "n_completed": 0,
+        "tasks_done": 0,
+        "mode": -1,
+        "is_success": False,
     }
     obs, reward, terminated, truncated, info = env.step(np.zeros(9, dtype=np.float32))
     assert obs.shape == (30,) and reward == 0.0 and not terminated and not truncated

@@ -35,12 +35,12 @@ DAMPING = 0.05
 BIAS_RANGE, BIAS_GAIN, BIAS_LIMIT = 0.05, 0.3, 0.04
 MAX_TURN = 0.1  # radians per step
 ROTATION_TOL = 0.15  # radians: a waypoint is reached once the hand is this well aligned
-ARC_HOLD = 3  # steps per increment of a door's angle  # a waypoint is reached once the hand is also this well aligned
+ARC_HOLD = 3  # steps per increment of a door's angle
 # The environment turns action a into a joint step of a * 2 rad/s * 0.08 s.
 JOINT_STEP_PER_ACTION = 0.16
 OPEN, CLOSED = 0.04, 0.0
 RETREAT_Y = 0.38  # the hand backs off to this depth (world y) between tasks
-GRASP_STEPS, FINGER_SIGN = 8, 0.0
+GRASP_STEPS = 8  # the fingers need this long to close on a handle
 HINGE_DZ, HINGE_SHRINK, HINGE_TURN, HINGE_STEP = -0.1, 0.85, 0.3, 0.07
 HOME_STEPS, HOME_TOL, HOME_GAIN = 25, 0.03, 1.0  # the return to the home posture
 # Task completion, as gymnasium-robotics defines it (qpos indices, goals, threshold).
@@ -198,12 +198,15 @@ class KitchenExpert:
         tol: float = 0.01,
         rotation: np.ndarray | None = None,
         until: Callable[[], bool] | None = None,
+        keep_bias: bool = False,
     ) -> Script:
         """Move towards `target` for at most `steps` steps, until within `tol` (0: never)
-        or until `until()` holds."""
+        or until `until()` holds. `keep_bias`: go on correcting by the steady-state error
+        the previous move learned (to stay where it brought the hand)."""
         # Free-space moves (with a tolerance) correct their steady-state error; moves in
         # contact (tol 0: pulling a door, turning a knob) must not wind it up.
-        self.arm.new_waypoint()
+        if not keep_bias:
+            self.arm.new_waypoint()
         for _ in range(steps):
             goal = target() if callable(target) else target
             yield self.arm.action(goal, grip, rotation, integrate=tol > 0)
@@ -230,9 +233,6 @@ class KitchenExpert:
             action[:7] = HOME_GAIN * error / JOINT_STEP_PER_ACTION
             action[7:9] = (OPEN - self.env.data.qpos[7:9]) / JOINT_STEP_PER_ACTION
             yield np.clip(action, -1.0, 1.0)
-
-    def _current_grip(self) -> float:
-        return float(np.mean(self.env.data.qpos[7:9]))
 
     def _site(self, name: str) -> np.ndarray:
         return self.env.data.site(name).xpos.copy()
@@ -287,13 +287,8 @@ class KitchenExpert:
         """Line up in front of `point`, move in, close the fingers on it."""
         yield from self._go(point + [0, -0.12, 0], OPEN, 30, tol=0.008, rotation=rotation)
         yield from self._go(point, OPEN, 25, tol=0.006, rotation=rotation)
-        # Closing, the hand follows the fingers: when one finger touches first the handle is
-        # off centre, and the hand moves by half the fingers' difference to centre it.
-        for _ in range(GRASP_STEPS):
-            fingers = self.env.data.qpos[7:9]
-            across = self.arm.rotation()[:, 1]  # the fingers close along the hand's y axis
-            centred = point + FINGER_SIGN * across * (fingers[0] - fingers[1]) / 2
-            yield self.arm.action(centred, CLOSED, rotation)
+        # Closing keeps the correction that brought the hand onto the handle.
+        yield from self._go(point, CLOSED, GRASP_STEPS, tol=0, rotation=rotation, keep_bias=True)
 
     def _microwave(self) -> Script:
         yield from self._grasp(self._site("microhandle_site"))
@@ -318,10 +313,12 @@ class KitchenExpert:
         lift = np.array([0.0, 0.0, 0.06])
         yield from self._go(handle + lift, CLOSED, 10, tol=0.01, rotation=vertical)
         yield from self._go(goal + grip_offset + lift, CLOSED, 30, tol=0.015, rotation=vertical)
-        yield from self._go(goal + grip_offset + [0, 0, 0.01], CLOSED, 10, tol=0.01,
-                            rotation=vertical)
-        yield from self._go(self.arm.position() + [0, -0.1, 0.02], OPEN, 8, tol=0,
-                            rotation=vertical)
+        yield from self._go(
+            goal + grip_offset + [0, 0, 0.01], CLOSED, 10, tol=0.01, rotation=vertical
+        )
+        yield from self._go(
+            self.arm.position() + [0, -0.1, 0.02], OPEN, 8, tol=0, rotation=vertical
+        )
 
 
 def make_expert(env: KitchenEnv, rng: np.random.Generator, noise: float = 0.0) -> KitchenExpert:
