@@ -81,6 +81,7 @@ class EpisodeLog:
     reason: str = "done"
     misses: int = 0
     info: dict[str, Any] = field(default_factory=dict)
+    recorded: bool = False
 
     def meta(self) -> dict[str, Any]:
         """Per-episode metadata of the recording."""
@@ -196,6 +197,14 @@ def run_deployment(
     _warm_up(policy, robot)
     watchdog = Watchdog(cfg.watchdog_timeout, robot.stop)
     episode: EpisodeLog | None = None
+
+    def end_early(reason: str | None) -> None:
+        """Stop the robot first, then keep the unfinished episode's steps."""
+        robot.stop()
+        if episode is not None and not episode.recorded:
+            episode.reason = reason or episode.reason
+            _record(recording, episode)
+
     try:
         with watchdog:
             for index in range(cfg.episodes):
@@ -206,35 +215,30 @@ def run_deployment(
                 finally:
                     episode.info = robot.episode_info()
                 robot.stop()
-                if recording is not None:
-                    recording.add_episode(episode.steps, episode.meta())
+                _record(recording, episode)
                 if progress:
                     progress(index + 1, cfg.episodes)
     except _RunEnded:
-        robot.stop()
-        assert episode is not None
-        if recording is not None:
-            recording.add_episode(episode.steps, episode.meta())
+        end_early(None)  # the reason (watchdog, deadline) is already set
     except KeyboardInterrupt:
-        robot.stop()  # first: nothing may move while the recording is written
-        if episode is not None:
-            episode.reason = "interrupted"
-            if recording is not None:
-                recording.add_episode(episode.steps, episode.meta())
+        end_early("interrupted")
         _finish(summary, robot, recording)
         raise DeployInterrupted(summary) from None
     except BaseException:
-        robot.stop()
         # An error ends the run, but what was recorded up to it is kept for diagnosis.
-        if episode is not None:
-            episode.reason = "error"
-            if recording is not None:
-                recording.add_episode(episode.steps, episode.meta())
+        end_early("error")
         _finish(summary, robot, recording)
         raise
     _finish(summary, robot, recording)
     summary.watchdog_fired = watchdog.fired
     return summary
+
+
+def _record(recording: DeployRecording | None, episode: EpisodeLog) -> None:
+    """Write an episode to the recording, once."""
+    episode.recorded = True
+    if recording is not None:
+        recording.add_episode(episode.steps, episode.meta())
 
 
 def _warm_up(policy: Any, robot: Robot) -> None:
