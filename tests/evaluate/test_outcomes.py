@@ -82,3 +82,14 @@ def test_kitchen_labels_agree_between_rollouts_and_data() -> None:
     assert kitchen_data_outcome({}, {"env_mode": mode}) == label
     assert kitchen_outcome({"mode": -1, "tasks_done": 3}) is None
     assert kitchen_data_outcome({}, {}) is None
+
+
+def test_matched_entropy_is_the_datas_entropy_at_the_policys_sample_size() -> None:
+    from vqbet_cli.evaluate.outcomes import matched_entropy_bits
+
+    labels = [f"order {i}" for i in range(64)] + [None] * 10  # 64 distinct: 6 bits in full
+    assert matched_entropy_bits(labels, 64) == pytest.approx(6.0)
+    assert matched_entropy_bits(labels, 8) == pytest.approx(3.0)  # 8 distinct of 8
+    assert matched_entropy_bits(labels, 0) is None and matched_entropy_bits(labels, 65) is None
+    two = ["a"] * 50 + ["b"] * 50
+    assert 0.9 < matched_entropy_bits(two, 20) <= 1.0

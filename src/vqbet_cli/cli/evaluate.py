@@ -324,7 +324,12 @@ def _print_table(m: dict[str, Any]) -> None:
         data = m.get("data_outcomes")
         out.print(
             f"outcomes: policy {m['outcomes']} ({m['entropy_bits']:.2f} bits)"
-            + (f"; data {data} ({m['data_entropy_bits']:.2f} bits)" if data is not None else ""),
+            + (f"; data {data} ({m['data_entropy_bits']:.2f} bits)" if data is not None else "")
+            + (
+                f"; data at the policy's sample size {m['data_entropy_bits_matched']:.2f} bits"
+                if m.get("data_entropy_bits_matched") is not None
+                else ""
+            ),
             highlight=False,
         )
     out.print(

@@ -65,7 +65,8 @@ def write_report(
     lines += [
         "",
         f"Outcome entropy: policy {metrics.get('entropy_bits', 0.0):.3f} bits"
-        + (f", data {data_entropy:.3f} bits" if data_entropy is not None else ", data not read"),
+        + (f", data {data_entropy:.3f} bits" if data_entropy is not None else ", data not read")
+        + _matched_note(metrics.get("data_entropy_bits_matched")),
         "",
     ]
     if plots:
@@ -103,3 +104,9 @@ def compare_rows(
         diff = vb - va if va is not None and vb is not None else None
         rows.append((name, va, vb, diff))
     return rows
+
+
+def _matched_note(matched: float | None) -> str:
+    if matched is None:
+        return ""
+    return f" ({matched:.3f} bits in subsets of the data as large as the policy's completions)"

@@ -190,7 +190,7 @@ def summarise(
     """The evaluation's metrics, JSON-ready: the common ones, the outcome distribution (and
     the data's, when its labels are given), then the environment's own."""
     from vqbet_cli.envs.registry import get_spec, resolve_target
-    from vqbet_cli.evaluate.outcomes import outcome_summary
+    from vqbet_cli.evaluate.outcomes import matched_entropy_bits, outcome_summary
 
     metrics: dict[str, Any] = {
         "env": env_name,
@@ -206,6 +206,10 @@ def summarise(
         data = outcome_summary(data_labels)
         metrics["data_outcomes"] = data["counts"]
         metrics["data_entropy_bits"] = data["entropy_bits"]
+        # The data's entropy at the policy's number of completed rollouts (a fair match).
+        metrics["data_entropy_bits_matched"] = matched_entropy_bits(
+            data_labels, outcomes["completed"]
+        )
     spec = get_spec(env_name)
     if spec.metrics is not None:
         metrics.update(resolve_target(spec.metrics)(episodes))
