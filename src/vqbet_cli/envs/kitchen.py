@@ -78,15 +78,22 @@ def check_mujoco(version: str | None = None) -> None:
         )
 
 
-def _inner_env_class() -> Any:
-    """gymnasium-robotics' KitchenEnv. Its package prints a notice about its Adroit
+def _kitchen_module() -> Any:
+    """gymnasium-robotics' kitchen module. Its package prints a notice about its Adroit
     environments to stderr on import, which has nothing to do with the kitchen: kept quiet."""
     import contextlib
     import io
 
     with contextlib.redirect_stderr(io.StringIO()):
-        from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv as Inner
-    return Inner
+        from gymnasium_robotics.envs.franka_kitchen import kitchen_env
+    return kitchen_env
+
+
+def task_definitions() -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], float]:
+    """Each task's qpos indices and goal, and the distance that counts as done, as
+    gymnasium-robotics defines them."""
+    module = _kitchen_module()
+    return module.OBS_ELEMENT_INDICES, module.OBS_ELEMENT_GOALS, float(module.BONUS_THRESH)
 
 
 def order_mode(completed: list[str]) -> int:
@@ -113,7 +120,7 @@ class KitchenEnv(gym.Env):
         n_tasks: int = N_TASKS,
     ) -> None:
         check_mujoco()
-        Inner = _inner_env_class()
+        Inner = _kitchen_module().KitchenEnv
 
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unsupported render mode {render_mode!r}")

@@ -13,10 +13,11 @@ relative to the model's own sites and joint anchors:
 - kettle: grasp the handle with the fingers turned vertical, lift and carry it back onto the
   top-left burner, release.
 
-Between tasks the hand retreats towards the robot before it moves to the next one. Every
-script ends as soon as its task is done, so an episode of 4 tasks fits the 280 steps of the
-benchmark. With `noise`, Gaussian noise of that scale is added to every action (the
-noise-free one is `clean_action`).
+Between tasks the hand backs off and the arm returns to its home posture in joint space, so
+every task starts from the same configuration; every script ends as soon as its task is
+done. Four tasks take 250-450 steps (the kitchen's default limit is 500). With `noise`,
+Gaussian noise of that scale is added to every action (the noise-free one is
+`clean_action`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.envs.kitchen import ORDERS, TASKS, KitchenEnv
+from vqbet_cli.envs.kitchen import ORDERS, TASKS, KitchenEnv, task_definitions
 
 # Controller: metres per step, the joint-velocity gain, DLS damping.
 MAX_SPEED = 0.05
@@ -43,26 +44,6 @@ RETREAT_Y = 0.38  # the hand backs off to this depth (world y) between tasks
 GRASP_STEPS = 8  # the fingers need this long to close on a handle
 HINGE_DZ, HINGE_SHRINK, HINGE_TURN, HINGE_STEP = -0.1, 0.85, 0.3, 0.07
 HOME_STEPS, HOME_TOL, HOME_GAIN = 25, 0.03, 1.0  # the return to the home posture
-# Task completion, as gymnasium-robotics defines it (qpos indices, goals, threshold).
-TASK_QPOS = {
-    "bottom burner": [11, 12],
-    "top burner": [15, 16],
-    "light switch": [17, 18],
-    "slide cabinet": [19],
-    "hinge cabinet": [20, 21],
-    "microwave": [22],
-    "kettle": [23, 24, 25, 26, 27, 28, 29],
-}
-TASK_GOAL = {
-    "bottom burner": [-0.88, -0.01],
-    "top burner": [-0.92, -0.01],
-    "light switch": [-0.69, -0.05],
-    "slide cabinet": [0.37],
-    "hinge cabinet": [0.0, 1.45],
-    "microwave": [-0.75],
-    "kettle": [-0.23, 0.75, 1.62, 0.99, 0.0, 0.0, -0.06],
-}
-DONE_DISTANCE = 0.3
 # Scripts push a little past "done" so that a task stays done when the hand lets go.
 MARGIN = 0.08
 
@@ -84,7 +65,9 @@ def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
 
 
 def task_distance(data: Any, task: str) -> float:
-    return float(np.linalg.norm(data.qpos[TASK_QPOS[task]] - np.asarray(TASK_GOAL[task])))
+    """How far a task's joints are from its goal, as gymnasium-robotics measures it."""
+    indices, goals, _ = task_definitions()
+    return float(np.linalg.norm(data.qpos[indices[task]] - goals[task]))
 
 
 class ArmController:
@@ -188,7 +171,7 @@ class KitchenExpert:
                 yield from self._retreat()
 
     def _done(self, task: str, margin: float = 0.0) -> bool:
-        return task_distance(self.env.data, task) < DONE_DISTANCE - margin
+        return task_distance(self.env.data, task) < task_definitions()[2] - margin
 
     def _go(
         self,
@@ -309,7 +292,7 @@ class KitchenExpert:
         yield from self._grasp(handle, vertical)
         kettle = self.env.data.qpos[23:26].copy()
         grip_offset = handle - kettle
-        goal = np.asarray(TASK_GOAL["kettle"][:3])
+        goal = np.asarray(task_definitions()[1]["kettle"][:3])
         lift = np.array([0.0, 0.0, 0.06])
         yield from self._go(handle + lift, CLOSED, 10, tol=0.01, rotation=vertical)
         yield from self._go(goal + grip_offset + lift, CLOSED, 30, tol=0.015, rotation=vertical)

@@ -82,7 +82,6 @@ class Robot(ABC):
         self.limiter = limiter
         self.connected = False
         self.runstop_blocks = 0  # commands refused because the runstop was engaged
-        self.stops = 0
 
     # ----- what the driver provides -----------------------------------------------
     @property
@@ -167,7 +166,6 @@ class Robot(ABC):
 
     def stop(self) -> None:
         """Stop all motion now (safe to call at any time, from any thread, repeatedly)."""
-        self.stops += 1
         if self.connected:
             self._stop()
 
