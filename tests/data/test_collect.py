@@ -12,7 +12,7 @@ from vqbet_cli.data.collect import CollectInterrupted, collect_episodes
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.validate import validate_store
 from vqbet_cli.envs import registry
-from vqbet_cli.errors import NotAvailableError, OutputExistsError
+from vqbet_cli.errors import NotAvailableError, OutputExistsError, UsageError
 
 
 class LineEnv(gym.Env):
@@ -103,10 +103,10 @@ def test_interrupted_collect_keeps_finished_episodes(
 
     real = collect.run_expert_episode
 
-    def interrupt_at_five(env_name: str, seed: int, noise: float, record_clean: bool):  # noqa: ANN202
+    def interrupt_at_five(env_name: str, seed: int, *args: object):  # noqa: ANN202
         if seed == 5:
             raise KeyboardInterrupt
-        return real(env_name, seed, noise, record_clean)
+        return real(env_name, seed, *args)
 
     monkeypatch.setattr(collect, "run_expert_episode", interrupt_at_five)
     out = tmp_path / "line.zarr"
@@ -144,3 +144,32 @@ def test_record_clean_without_noise_changes_nothing(tmp_path: Path) -> None:
     clean = collect_episodes("blockpush", tmp_path / "b.zarr", 1, seed=9, record_clean=True)
     a, b = EpisodeStore.open(plain.path), EpisodeStore.open(clean.path)
     assert np.array_equal(a.read("action"), b.read("action"))
+
+
+def _executed(store: EpisodeStore) -> tuple[np.ndarray, np.ndarray]:
+    """(stored, executed) actions of episode 0, the executed ones read off the moves of the
+    pusher's target in the observations (obs 14-15)."""
+    ep = store.episode(0)
+    moves = np.diff(ep["obs"][:, 14:16].astype(np.float64), axis=0)
+    return ep["action"][:-1].astype(np.float64), moves
+
+
+def test_mistakes_store_the_correct_oracle_not_the_executed_push(tmp_path: Path) -> None:
+    plain = collect_episodes("blockpush", tmp_path / "a.zarr", 2, seed=3)
+    erring = collect_episodes("blockpush", tmp_path / "b.zarr", 2, seed=3, mistakes=1.0)
+    a, b = EpisodeStore.open(plain.path), EpisodeStore.open(erring.path)
+    assert b.attrs["mistakes"] == 1.0 and a.attrs["mistakes"] == 0.0
+    assert erring.success_rate == 1.0 and validate_store(erring.path) == []
+    stored, executed = _executed(a)
+    assert np.abs(stored - executed).max() < 1e-5  # plain: what was done is what is stored
+    stored, executed = _executed(b)
+    # A wrong push was executed, and its actions are not what the store holds.
+    assert np.abs(stored - executed).max() > 0.005
+
+
+def test_mistakes_need_an_expert_that_can_make_them(tmp_path: Path) -> None:
+    with pytest.raises(NotAvailableError, match="mistakes"):
+        collect_episodes("line", tmp_path / "x.zarr", 1, mistakes=0.5)
+    with pytest.raises(UsageError, match="mistakes"):
+        collect_episodes("blockpush", tmp_path / "x.zarr", 1, mistakes=2.0)
+    assert not (tmp_path / "x.zarr").exists()

@@ -20,7 +20,7 @@ from vqbet_cli.envs.blockpush import (
     mode_name,
     wrap_yaw,
 )
-from vqbet_cli.envs.blockpush_oracle import BlockPushOracle, make_expert
+from vqbet_cli.envs.blockpush_oracle import BlockPushOracle, MistakenOracle, make_expert
 
 CONTACT = BLOCK_SIZE / 2 + PUSHER_RADIUS  # pusher centre to block centre, touching a face
 
@@ -352,3 +352,45 @@ def test_render():
     assert BlockPushEnv().render() is None
     with pytest.raises(ValueError):
         BlockPushEnv(render_mode="human")
+
+
+def _run_mistaken(seed: int, mode: int) -> tuple[MistakenOracle, list[dict], float]:
+    """A MistakenOracle that errs in both pairs; also how far its executed actions strayed
+    from the correct oracle's (the largest difference)."""
+    env = BlockPushEnv()
+    oracle = MistakenOracle(mode, np.random.default_rng(seed), noise=0.0, mistakes=1.0)
+    obs, info = env.reset(seed=seed)
+    oracle.reset(obs)
+    infos, stray = [info], 0.0
+    while True:
+        action = oracle.act(obs)
+        # Without noise, what is recorded is exactly the correct oracle's action.
+        np.testing.assert_array_equal(oracle.label_action, oracle.clean_action)
+        stray = max(stray, float(np.abs(action - oracle.label_action).max()))
+        obs, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            return oracle, infos, stray
+
+
+@pytest.mark.parametrize("mode", range(N_MODES))
+def test_mistaken_oracle_errs_then_recovers_in_its_mode(mode: int) -> None:
+    oracle, infos, stray = _run_mistaken(seed=11 + mode, mode=mode)
+    assert oracle.mistaken_stages, "both wrong spots were refused: pick another seed"
+    assert oracle.handed_over and stray > 0.005  # a wrong push was executed
+    block, target = divmod(mode, 2)
+    assert infos[-1]["is_success"]
+    assert infos[-1]["placements"] == [[block, target], [1 - block, 1 - target]]
+
+
+def test_mistakes_are_refused_outside_zero_to_one() -> None:
+    with pytest.raises(ValueError, match="mistakes"):
+        MistakenOracle(0, np.random.default_rng(0), mistakes=1.5)
+
+
+def test_make_expert_without_mistakes_is_the_plain_oracle() -> None:
+    env = BlockPushEnv()
+    assert type(make_expert(env, np.random.default_rng(0))) is BlockPushOracle
+    mistaken = make_expert(env, np.random.default_rng(0), mistakes=0.5)
+    assert isinstance(mistaken, MistakenOracle)
+    assert mistaken.mode == make_expert(env, np.random.default_rng(0)).mode

@@ -12,7 +12,6 @@ import copy
 import itertools
 import resource
 import time
-import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 import torch
 
 from vqbet_cli.evaluate.stats import latency_summary
+from vqbet_cli.models.compiled import compile_for_inference
 
 WARMUP = 50
 LATENCY_CALLS = 500
@@ -64,9 +64,10 @@ def inference_speed(policy: Any) -> dict[str, float]:
     """`act()` latency at batch 1 (p50, p99 in ms) and `act_batch` actions/s at batch 64.
 
     For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
-    as the policy runs it (same dtype; traced and frozen like the policy's own sampling
-    graph when that is on): the yardstick of how much the rest of `act()` costs. The two
-    are timed in alternating blocks, so that a load spike on a shared machine hits both."""
+    as the policy runs it (same dtype, the last position's features only; traced and
+    frozen like the policy's own sampling graph when that is on): the yardstick of how much
+    the rest of `act()` costs. The two are timed in alternating blocks, so that a load
+    spike on a shared machine hits both."""
     scale = _obs_scale(policy.model)
     stream = observations(policy.obs_dim, WARMUP + LATENCY_CALLS, scale)
     position = itertools.count()
@@ -102,12 +103,21 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     window = observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
     with torch.inference_mode():
         normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
-        runner: Any = gpt
+        runner: Any = _LastFeatures(gpt).eval()
         if policy.fast:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # tracer chatter about constants
-                runner = torch.jit.freeze(torch.jit.trace(gpt.eval(), (normalised,)))
+            runner = compile_for_inference(runner, (normalised,))
     return lambda: runner(normalised)
+
+
+class _LastFeatures(torch.nn.Module):
+    """The GPT as `act()` runs it: the last position's features only."""
+
+    def __init__(self, gpt: torch.nn.Module) -> None:
+        super().__init__()
+        self.gpt = gpt
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        return self.gpt.last_features(tokens)
 
 
 def training_speed(

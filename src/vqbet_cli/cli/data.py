@@ -282,6 +282,12 @@ def collect(
         "--record-clean",
         help="Execute the noisy action but store the expert's noise-free one (demos of recovery).",
     ),
+    mistakes: float = typer.Option(
+        0.0,
+        "--mistakes",
+        help="Share of sub-tasks the expert gets wrong on purpose and recovers from; only "
+        "the recovery is stored (demos of recovery; BlockPush).",
+    ),
     workers: int = typer.Option(1, "--workers", help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -301,6 +307,7 @@ def collect(
             force=force,
             progress=lambda done, total: bar.update(done, total),
             record_clean=record_clean,
+            mistakes=mistakes,
         )
     if as_json:
         print_json(dataclasses.asdict(summary))

@@ -8,6 +8,7 @@ name and moved into place at the end, or at Ctrl-C with the episodes finished so
 
 from __future__ import annotations
 
+import inspect
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -53,23 +54,37 @@ def expert_factory(env_name: str) -> Callable[..., Any]:
     return resolve_target(spec.expert)
 
 
+def check_mistakes(env_name: str, mistakes: float) -> None:
+    """Refuse a mistake share outside [0, 1], or any for an expert that cannot make them."""
+    if not (0.0 <= mistakes <= 1.0):
+        raise UsageError("--mistakes must be a share between 0 and 1")
+    if mistakes > 0 and "mistakes" not in inspect.signature(expert_factory(env_name)).parameters:
+        raise NotAvailableError(f"the expert of '{env_name}' cannot make deliberate mistakes")
+
+
 def run_expert_episode(
-    env_name: str, seed: int, noise: float, record_clean: bool = False
+    env_name: str, seed: int, noise: float, record_clean: bool = False, mistakes: float = 0.0
 ) -> ExpertEpisode:
     """One episode of the environment's expert from `seed`.
 
     With `record_clean`, the noisy action is executed but the expert's noise-free one
     (its `clean_action`) is stored: the demos then show how to recover from perturbations
-    instead of teaching the noise itself."""
+    instead of teaching the noise itself. With `mistakes`, that share of the expert's
+    sub-tasks goes wrong on purpose and is recovered from; what is stored is what the
+    correct expert did (its `label_action`), never the mistake."""
     env = make_env(env_name)
-    expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise)
+    options = {"mistakes": mistakes} if mistakes > 0 else {}
+    expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise, **options)
     obs, info = env.reset(seed=seed)
     expert.reset(obs)
     observations, actions = [], []
     while True:
         action = np.asarray(expert.act(obs), dtype=np.float32)
         observations.append(np.asarray(obs, dtype=np.float32))
-        recorded = getattr(expert, "clean_action", action) if record_clean else action
+        if record_clean:
+            recorded = getattr(expert, "clean_action", action)
+        else:
+            recorded = getattr(expert, "label_action", action)
         actions.append(np.asarray(recorded, dtype=np.float32))
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
@@ -84,7 +99,7 @@ def run_expert_episode(
     )
 
 
-def _episode_job(job: tuple[str, int, float, bool]) -> ExpertEpisode:
+def _episode_job(job: tuple[str, int, float, bool, float]) -> ExpertEpisode:
     return run_expert_episode(*job)
 
 
@@ -96,9 +111,14 @@ def _ignore_sigint() -> None:
 
 
 def _episodes(
-    env_name: str, seeds: list[int], noise: float, workers: int, record_clean: bool
+    env_name: str,
+    seeds: list[int],
+    noise: float,
+    workers: int,
+    record_clean: bool,
+    mistakes: float = 0.0,
 ) -> Iterator[ExpertEpisode]:
-    jobs = [(env_name, s, noise, record_clean) for s in seeds]
+    jobs = [(env_name, s, noise, record_clean, mistakes) for s in seeds]
     if workers <= 1:
         yield from map(_episode_job, jobs)
         return
@@ -124,6 +144,7 @@ def collect_episodes(
     force: bool = False,
     progress: Progress | None = None,
     record_clean: bool = False,
+    mistakes: float = 0.0,
 ) -> CollectSummary:
     """Write `episodes` expert episodes to the store `out`.
 
@@ -138,6 +159,7 @@ def collect_episodes(
         raise UsageError("--workers must be >= 1")
     out = Path(out)
     expert_factory(env_name)
+    check_mistakes(env_name, mistakes)
     ensure_writable_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
@@ -151,6 +173,7 @@ def collect_episodes(
             "source": f"expert of {env_name}",
             "noise": noise,
             "record_clean": record_clean,
+            "mistakes": mistakes,
             "seed0": seed,
         },
     )
@@ -160,7 +183,7 @@ def collect_episodes(
     interrupted = False
     try:
         for done, ep in enumerate(
-            _episodes(env_name, seeds, noise, workers, record_clean), start=1
+            _episodes(env_name, seeds, noise, workers, record_clean, mistakes), start=1
         ):
             store.append_episode(
                 {"obs": ep.obs, "action": ep.actions},

@@ -182,7 +182,13 @@ class BlockPushOracle:
     """Pushes block `mode // 2` into target `mode % 2`, then the other block into the other
     target. `act` returns the (dx, dy) pusher-target move in metres, float32."""
 
-    def __init__(self, mode: int, rng: np.random.Generator, noise: float = 0.0) -> None:
+    def __init__(
+        self,
+        mode: int,
+        rng: np.random.Generator,
+        noise: float = 0.0,
+        aim_offsets: dict[int, Point] | None = None,
+    ) -> None:
         if not 0 <= mode < N_MODES:
             raise ValueError(f"mode must be 0..{N_MODES - 1}, not {mode}")
         if not (noise >= 0 and math.isfinite(noise)):
@@ -191,6 +197,9 @@ class BlockPushOracle:
         self.rng = rng
         self.noise = float(noise)
         self.speed = SPEED_RANGE[1]
+        # Per stage (0: first pair, 1: second), a deliberate aiming error: the block is
+        # pushed to its target's centre plus this offset (MistakenOracle's wrong pushes).
+        self.aim_offsets = dict(aim_offsets or {})
         self._stage = 0
         self._phase = "approach"
         self._path: list[Point] | None = None
@@ -201,9 +210,29 @@ class BlockPushOracle:
         self._phase = "approach"
         self._path = None
 
-    def _pair(self) -> tuple[int, int]:
+    def pair_of(self, stage: int) -> tuple[int, int]:
+        """(block, target) of pair `stage` (0 or 1) in this oracle's mode."""
         block, target = divmod(self.mode, 2)
-        return (block, target) if self._stage == 0 else (1 - block, 1 - target)
+        return (block, target) if stage == 0 else (1 - block, 1 - target)
+
+    def _pair(self) -> tuple[int, int]:
+        return self.pair_of(self._stage)
+
+    def aim_point(self, stage: int, targets: list[Point]) -> Point:
+        """Where pair `stage`'s block is pushed to: its target's centre plus any aim offset."""
+        target = self.pair_of(stage)[1]
+        dx, dy = self.aim_offsets.get(stage, (0.0, 0.0))
+        return (targets[target][0] + dx, targets[target][1] + dy)
+
+    @property
+    def stage(self) -> int:
+        """The pair being worked on: 0, 1, or 2 once both are done."""
+        return self._stage
+
+    @property
+    def phase(self) -> str:
+        """approach, push or retreat."""
+        return self._phase
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         o = [float(v) for v in np.asarray(obs).reshape(-1)]
@@ -237,10 +266,11 @@ class BlockPushOracle:
                 self._phase = "approach"
                 self._path = None
                 continue
-            if _dist(blocks[block], targets[target]) < STOP_DISTANCE:
+            goal = self.aim_point(self._stage, targets)
+            if _dist(blocks[block], goal) < STOP_DISTANCE:
                 self._phase = "retreat"
                 continue
-            return self._push_pair(blocks, yaws, targets, p, block, target)
+            return self._push_pair(blocks, yaws, goal, p, block, targets[1 - target])
         return p
 
     @staticmethod
@@ -256,16 +286,16 @@ class BlockPushOracle:
         self,
         blocks: list[Point],
         yaws: tuple[float, float],
-        targets: list[Point],
+        goal: Point,
         p: Point,
         block: int,
-        target: int,
+        other_target: Point,
     ) -> Point:
-        b, goal = blocks[block], targets[target]
+        b = blocks[block]
         if self._path is None or _path_deviation(self._path, b) > REPLAN_DEVIATION:
             discs: list[Disc] = [(*blocks[1 - block], BLOCK_CLEARANCE)]
             if self._stage == 0:
-                discs.append((*targets[1 - target], TARGET_CLEARANCE))
+                discs.append((*other_target, TARGET_CLEARANCE))
             self._path = [b, *plan_path(b, goal, discs, _BLOCK_BOUNDS)]
         sub, remaining = _lookahead_point(self._path, b, LOOKAHEAD)
         if remaining < LOOKAHEAD:
@@ -304,7 +334,77 @@ class BlockPushOracle:
         return self._toward(p, waypoint, self.speed)
 
 
-def make_expert(env: BlockPushEnv, rng: np.random.Generator, noise: float = 0.0) -> BlockPushOracle:
+MISTAKE_SIZE = (0.05, 0.10)  # metres between a wrong aim point and the target's centre
+
+
+class MistakenOracle:
+    """Demos of recovery: an oracle that, in a share `mistakes` of its pairs, pushes the
+    block to a wrong spot near the target (MISTAKE_SIZE away, in a random direction), and a
+    correct oracle that watches every step, takes over once the wrong push is done and
+    brings the block back. Every recorded action (`label_action`) is the correct oracle's,
+    with the same noise as the executed one, so the demos never show a mistake being made,
+    only states after one and the way out of them.
+
+    Same `mode`, `reset`, `act`, `clean_action` as BlockPushOracle.
+    """
+
+    def __init__(
+        self, mode: int, rng: np.random.Generator, noise: float = 0.0, mistakes: float = 0.0
+    ) -> None:
+        if not 0.0 <= mistakes <= 1.0:
+            raise ValueError(f"mistakes must be a share between 0 and 1, not {mistakes}")
+        self.mode = int(mode)
+        self.noise = float(noise)
+        self.rng = rng
+        offsets: dict[int, Point] = {}
+        for stage in (0, 1):
+            if rng.random() < mistakes:
+                angle = rng.uniform(0.0, 2 * math.pi)
+                size = rng.uniform(*MISTAKE_SIZE)
+                offsets[stage] = (size * math.cos(angle), size * math.sin(angle))
+        seed = int(rng.integers(2**63))
+        self.truth = BlockPushOracle(mode, np.random.default_rng(seed), 0.0)
+        self.actor = BlockPushOracle(mode, np.random.default_rng(seed), 0.0, offsets)
+        self.mistaken_stages = sorted(offsets)
+        self._handed_over = not offsets
+
+    @property
+    def handed_over(self) -> bool:
+        """Whether the correct oracle has taken over (always, without a mistake)."""
+        return self._handed_over
+
+    def reset(self, obs: np.ndarray) -> None:
+        self.truth.reset(obs)
+        self.actor.reset(obs)  # the same seed: the same speed as the correct oracle
+        # A wrong spot must not be in (or near) the other target, where the env would count
+        # a placement of the other mode, nor outside the area blocks can be pushed in.
+        o = np.asarray(obs, dtype=np.float64).reshape(-1)
+        targets = [(o[6], o[7]), (o[9], o[10])]
+        for stage in list(self.actor.aim_offsets):
+            aim = self.actor.aim_point(stage, targets)
+            other = targets[1 - self.actor.pair_of(stage)[1]]
+            if _dist(aim, other) < TARGET_CLEARANCE or not _in_bounds(aim, _BLOCK_BOUNDS):
+                del self.actor.aim_offsets[stage]
+        self.mistaken_stages = sorted(self.actor.aim_offsets)
+        self._handed_over = not self.mistaken_stages
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        label = self.truth.act(obs)
+        executed = label
+        if not self._handed_over:
+            executed = self.actor.act(obs)
+            # The wrong push is over when the actor backs off the block it misplaced.
+            if self.actor.phase == "retreat" and self.actor.stage in self.mistaken_stages:
+                self._handed_over = True
+        self.clean_action = label
+        jitter = self.rng.normal(0.0, self.noise, size=2) if self.noise > 0 else np.zeros(2)
+        self.label_action = (label + jitter).astype(np.float32)
+        return (executed + jitter).astype(np.float32)
+
+
+def make_expert(
+    env: BlockPushEnv, rng: np.random.Generator, noise: float = 0.0, mistakes: float = 0.0
+) -> BlockPushOracle | MistakenOracle:
     """Choose one of the 4 modes uniformly with `rng`, and return an oracle for it.
 
     The oracle gets its own generator seeded from `rng`: callers seed `rng` like the
@@ -312,4 +412,7 @@ def make_expert(env: BlockPushEnv, rng: np.random.Generator, noise: float = 0.0)
     to the scene's own random numbers.
     """
     mode = int(rng.integers(N_MODES))
-    return BlockPushOracle(mode, np.random.default_rng(int(rng.integers(2**63))), noise)
+    expert_rng = np.random.default_rng(int(rng.integers(2**63)))
+    if mistakes > 0:
+        return MistakenOracle(mode, expert_rng, noise, mistakes)
+    return BlockPushOracle(mode, expert_rng, noise)

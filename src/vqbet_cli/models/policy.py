@@ -10,7 +10,6 @@ all use this object.
 from __future__ import annotations
 
 import copy
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 import torch
 
 from vqbet_cli.errors import ArtifactError, UsageError
+from vqbet_cli.models.compiled import compile_for_inference
 
 CHUNK_MODES = ("average", "receding")
 
@@ -160,8 +160,8 @@ class Policy:
 
     def _graph(self) -> Any:
         """The model's sampling path traced and frozen into one graph, built at the first
-        prediction: it computes exactly what the eager modules compute (the same kernels;
-        tested), with a fraction of their per-call Python cost. None where the model has no
+        prediction: it computes what the eager modules compute (the same actions; tested),
+        with a fraction of their per-call Python cost. None where the model has no
         such path or tracing fails, and the eager modules serve."""
         if self._traced is None:
             self._traced = False
@@ -174,11 +174,7 @@ class Policy:
                     self._temperature,
                 )
                 try:
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")  # tracer chatter about constants
-                        graph = self.model.sampling_graph().eval()
-                        traced = torch.jit.trace(graph, example, check_trace=False)
-                        self._traced = torch.jit.freeze(traced)
+                    self._traced = compile_for_inference(self.model.sampling_graph(), example)
                 except (RuntimeError, TypeError, ValueError):
                     self._traced = False
         return self._traced or None
