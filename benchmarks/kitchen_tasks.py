@@ -1,0 +1,56 @@
+"""Which Kitchen tasks a policy completes, and in which position of its episodes.
+
+    python benchmarks/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20] [--seed 200000]
+
+Runs the episodes one at a time (each with `Policy.reset(1)`, so sampling stream 0) and
+prints one JSON object: completions per task, and per position k (1st, 2nd, ... task done)
+how often each task came k-th.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+
+from vqbet_cli import load_policy
+from vqbet_cli.envs.kitchen import TASKS
+from vqbet_cli.envs.registry import make_env
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default="runs/kitchen")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=200000)
+    args = parser.parse_args()
+    policy = load_policy(args.policy)
+    env = make_env("kitchen")
+    per_task: collections.Counter[str] = collections.Counter()
+    by_position: dict[int, collections.Counter[str]] = collections.defaultdict(collections.Counter)
+    for seed in range(args.seed, args.seed + args.episodes):
+        obs, info = env.reset(seed=seed)
+        policy.reset(1)
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy.act(obs))
+            if terminated or truncated:
+                break
+        done = [TASKS[i] for i in info["completed"]]
+        per_task.update(done)
+        for position, task in enumerate(done, start=1):
+            by_position[position][task] += 1
+    print(
+        json.dumps(
+            {
+                "policy": args.policy,
+                "episodes": args.episodes,
+                "tasks_mean": sum(per_task.values()) / args.episodes,
+                "completions_per_task": {t: per_task.get(t, 0) for t in TASKS},
+                "by_position": {k: dict(v) for k, v in sorted(by_position.items())},
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
