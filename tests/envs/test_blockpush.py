@@ -394,3 +394,15 @@ def test_make_expert_without_mistakes_is_the_plain_oracle() -> None:
     mistaken = make_expert(env, np.random.default_rng(0), mistakes=0.5)
     assert isinstance(mistaken, MistakenOracle)
     assert mistaken.mode == make_expert(env, np.random.default_rng(0)).mode
+
+
+def test_oracle_without_phase_memory_still_succeeds(monkeypatch: pytest.MonkeyPatch) -> None:
+    import vqbet_cli.envs.blockpush_oracle as oracle_module
+
+    monkeypatch.setattr(oracle_module, "PHASE_HYSTERESIS", False)
+    monkeypatch.setattr(oracle_module, "REPLAN_DEVIATION", 0.0)
+    env = BlockPushEnv()
+    for mode in range(N_MODES):
+        oracle = BlockPushOracle(mode, np.random.default_rng(mode))
+        final = run_oracle(env, oracle, seed=20 + mode)[-1]
+        assert final["is_success"] and final["mode"] == mode

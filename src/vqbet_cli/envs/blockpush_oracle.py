@@ -48,6 +48,9 @@ LATERAL_EXIT = 0.022
 LATERAL_GAIN = 0.6
 RETREAT_DISTANCE = 0.07
 REPLAN_DEVIATION = 0.03
+# False: push or approach is decided from this step's geometry alone, with no memory of the
+# phase (a variant measured in docs/results.md; the demos of zoo:blockpush keep it True).
+PHASE_HYSTERESIS = True
 _BLOCK_BOUNDS = ((0.15, 0.65), (-0.45, 0.45))
 
 Point = tuple[float, float]
@@ -311,7 +314,10 @@ class BlockPushOracle:
         contact = half + PUSHER_RADIUS
         rx, ry = p[0] - b[0], p[1] - b[1]
         lon, lat = rx * dx + ry * dy, rx * nx + ry * ny
-        if self._phase == "approach":
+        if not PHASE_HYSTERESIS:
+            behind = -(APPROACH_DISTANCE + 0.03) < lon < -(BLOCK_SIZE / 2 + PUSHER_RADIUS) + 0.006
+            self._phase = "push" if abs(lat) < LATERAL_EXIT and behind else "approach"
+        elif self._phase == "approach":
             if abs(lat) < LATERAL_ENTER and -(APPROACH_DISTANCE + 0.015) < lon < -contact + 0.004:
                 self._phase = "push"
         elif (
