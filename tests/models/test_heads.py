@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss, sample_independent
+from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
 
 
 def test_focal_loss_matches_a_hand_computed_value() -> None:
@@ -103,17 +103,3 @@ def test_masking_independent_layers_samples_the_renormalised_product() -> None:
     freq = torch.bincount(masked[:, 0] * k + masked[:, 1], minlength=k * k).double() / 200000
     torch.testing.assert_close(freq, joint.double(), atol=5e-3, rtol=0)
     assert codes.shape == masked.shape
-
-
-def test_all_layers_at_once_draw_the_codes_the_layer_loop_draws() -> None:
-    torch.manual_seed(1)
-    heads = CodeHeads(features=6, layers=3, codebook_size=5, hidden=16, autoregressive=False)
-    heads = heads.double()
-    feats = torch.randn(500, 6, dtype=torch.float64)
-    uniforms = torch.rand(500, 3, dtype=torch.float64)
-    temperature = torch.tensor(0.7, dtype=torch.float64)
-    logits = torch.stack(heads.logits(feats), dim=1)
-    expected = heads.sample(feats, temperature, uniforms=uniforms)
-    drawn = sample_independent(logits, temperature, uniforms)
-    assert torch.equal(drawn, expected)
-    assert len(torch.unique(drawn[:, 0])) > 1  # the draws do vary

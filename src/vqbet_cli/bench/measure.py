@@ -64,8 +64,8 @@ def inference_speed(policy: Any) -> dict[str, float]:
     """`act()` latency at batch 1 (p50, p99 in ms) and `act_batch` actions/s at batch 64.
 
     For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
-    as the policy runs it (same dtype, the last position's features only; traced and
-    frozen like the policy's own sampling graph when that is on): the yardstick of how much
+    as the policy runs it (same dtype; compiled like the policy's own sampling graph when
+    that is on): the yardstick of how much
     the rest of `act()` costs. The two are timed in alternating blocks, so that a load
     spike on a shared machine hits both."""
     scale = _obs_scale(policy.model)
@@ -103,21 +103,10 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     window = observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
     with torch.inference_mode():
         normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
-        runner: Any = _LastFeatures(gpt).eval()
+        runner: Any = gpt.eval()
         if policy.fast:
-            runner = compile_for_inference(runner, (normalised,))
+            runner = compile_for_inference(gpt, (normalised,))
     return lambda: runner(normalised)
-
-
-class _LastFeatures(torch.nn.Module):
-    """The GPT as `act()` runs it: the last position's features only."""
-
-    def __init__(self, gpt: torch.nn.Module) -> None:
-        super().__init__()
-        self.gpt = gpt
-
-    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        return self.gpt.last_features(tokens)
 
 
 def training_speed(

@@ -10,8 +10,9 @@ import torch
 
 def compile_for_inference(module: torch.nn.Module, example: tuple[Any, ...]) -> Any:
     """`module` traced on `example`, frozen, and on the CPU passed through TorchScript's
-    inference optimisations (weights pre-transposed for plain matmuls: about 14% off
-    zoo:pusht's sampling graph at batch 1). Raises what tracing raises."""
+    inference optimisations (weights pre-transposed for plain matmuls: 8-15% off
+    zoo:pusht's sampling graph at batch 1, `benchmarks/inference_parts.py`). Raises what
+    tracing raises."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer chatter about constants
         traced = torch.jit.trace(module.eval(), example, check_trace=False)

@@ -27,17 +27,6 @@ class CausalSelfAttention(nn.Module):
         y = y.transpose(1, 2).contiguous().view(b, t, c)
         return self.resid_drop(self.proj(y))
 
-    def last(self, x: torch.Tensor) -> torch.Tensor:
-        """The output (B, 1, C) at the last position only: its query against every key."""
-        b, t, c = x.shape
-        k, v = F.linear(x, self.qkv.weight[c:], self.qkv.bias[c:]).split(c, dim=2)
-        q = F.linear(x[:, -1:], self.qkv.weight[:c], self.qkv.bias[:c])
-        q = q.view(b, 1, self.n_head, c // self.n_head).transpose(1, 2)
-        k, v = (z.view(b, t, self.n_head, c // self.n_head).transpose(1, 2) for z in (k, v))
-        # The last position sees all positions, so no mask is needed.
-        y = F.scaled_dot_product_attention(q, k, v)  # (B, nh, 1, hs)
-        return self.proj(y.transpose(1, 2).reshape(b, 1, c))
-
 
 class Block(nn.Module):
     def __init__(self, n_embd: int, n_head: int, dropout: float) -> None:
@@ -54,11 +43,6 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self.attn(self.ln1(x))
         return x + self.mlp(self.ln2(x))
-
-    def last(self, x: torch.Tensor) -> torch.Tensor:
-        """`forward(x)[:, -1:]` (in eval mode) without computing the other positions."""
-        x_last = x[:, -1:] + self.attn.last(self.ln1(x))
-        return x_last + self.mlp(self.ln2(x_last))
 
 
 class GPT(nn.Module):
@@ -100,15 +84,3 @@ class GPT(nn.Module):
         for block in self.blocks:
             x = block(x)
         return self.ln_f(x)
-
-    def last_features(self, tokens: torch.Tensor) -> torch.Tensor:
-        """`forward(tokens)[:, -1]`: the features (B, n_embd) that inference
-        uses. The last block computes only the last position, which nothing else needs."""
-        if self.training:  # dropout applies at every position: the plain path
-            return self.forward(tokens)[:, -1]
-        x = self.embed(tokens) + self.pos[:, : tokens.shape[1]]
-        if not self.blocks:
-            return self.ln_f(x[:, -1])
-        for block in self.blocks[:-1]:
-            x = block(x)
-        return self.ln_f(self.blocks[-1].last(x))[:, 0]

@@ -167,14 +167,3 @@ class OffsetHead(nn.Module):
         table = self.net(features).view(-1, self.layers, self.codebook_size, self.flat_action)
         index = codes[:, :, None, None].expand(-1, -1, 1, self.flat_action)
         return table.gather(2, index).squeeze(2).sum(dim=1)
-
-
-def sample_independent(
-    logits: torch.Tensor, temperature: torch.Tensor, uniforms: torch.Tensor
-) -> torch.Tensor:
-    """Codes (N, N_q) from logits (N, N_q, K): every layer at once, by the inverse CDF at
-    uniforms (N, N_q), as CodeHeads.sample draws them one layer at a time. At batch 1 each
-    op costs more to dispatch than to compute, so one op for all layers is what saves."""
-    probs = F.softmax(logits / temperature, dim=-1)
-    below = probs.cumsum(-1) <= uniforms[:, :, None].to(probs.dtype)
-    return below.sum(-1).clamp(max=logits.shape[-1] - 1)

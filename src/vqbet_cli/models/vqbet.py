@@ -8,7 +8,7 @@ from torch import nn
 
 from vqbet_cli.config import PolicyConfig
 from vqbet_cli.models.gpt import GPT
-from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss, sample_independent
+from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
 from vqbet_cli.models.normalize import Normalizer
 from vqbet_cli.models.tokenizer import ActionTokenizer
 
@@ -79,10 +79,6 @@ class VQBeT(nn.Module):
         """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
         return self.gpt(self.obs_normalizer(obs))
 
-    def last_features(self, obs: torch.Tensor) -> torch.Tensor:
-        """`features(obs)[:, -1]`, computing only what the last position needs."""
-        return self.gpt.last_features(self.obs_normalizer(obs))
-
     def loss(
         self, obs: torch.Tensor, chunks: torch.Tensor
     ) -> tuple[torch.Tensor, dict[str, float]]:
@@ -133,7 +129,7 @@ class VQBeT(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Action chunks (B, n, A) in environment units and their codes (B, N_q), from the
         last position of observation windows (B, h, O); see CodeHeads.sample for `uniforms`."""
-        feats = self.last_features(obs)
+        feats = self.features(obs)[:, -1]
         allowed = None if self.allowed_codes is None else self.allowed_codes.to(feats.device)
         codes = self.code_heads.sample(feats, temperature, generator, uniforms, allowed)
         return self._chunks_of(feats, codes), codes
@@ -168,22 +164,13 @@ class _SampledPredict(nn.Module):
         self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1, device=device))
         allowed = model.allowed_codes
         self.register_buffer("allowed", None if allowed is None else allowed.to(device))
-        # Without masking, independent heads draw all their layers in one go; masking and
-        # autoregressive heads need the layer-by-layer path.
-        self.all_layers_at_once = allowed is None and not model.code_heads.autoregressive
 
     def forward(
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
-        feats = model.last_features(obs)
-        if self.all_layers_at_once:
-            logits = torch.stack([head(feats) for head in model.code_heads.heads], dim=1)
-            codes = sample_independent(logits, temperature, uniforms)
-        else:
-            codes = model.code_heads.sample(
-                feats, temperature, uniforms=uniforms, allowed=self.allowed
-            )
+        feats = model.features(obs)[:, -1]
+        codes = model.code_heads.sample(feats, temperature, uniforms=uniforms, allowed=self.allowed)
         flat = self.decoded[(codes * self.place).sum(-1)]
         if model.offset_head is not None:
             flat = flat + model.offset_head(feats, codes)

@@ -143,8 +143,7 @@ class BeTPolicy(WindowChunkModel):
         bin is the inverse CDF of its distribution at its number, so it depends on that row
         alone; otherwise `generator` feeds torch.multinomial.
         """
-        # Only the last position's features are needed (the GPT skips the rest).
-        feats = self.gpt.last_features(self.obs_normalizer(obs))
+        feats = self.gpt(self.obs_normalizer(obs))[:, -1]
         logits, offsets = self._heads(feats)
         if temperature <= 0:
             bins = logits.argmax(-1)
