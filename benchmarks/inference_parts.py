@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import warnings
 
 import numpy as np
 import torch
@@ -20,12 +19,6 @@ import torch
 from vqbet_cli import load_policy
 from vqbet_cli.bench.measure import time_calls
 from vqbet_cli.models.compiled import compile_for_inference
-
-
-def _plain_frozen(module: torch.nn.Module, example: tuple) -> torch.jit.ScriptModule:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return torch.jit.freeze(torch.jit.trace(module.eval(), example, check_trace=False))
 
 
 def main() -> None:
@@ -45,7 +38,7 @@ def main() -> None:
     temperature = torch.tensor(1.0, dtype=torch.float64)
     example = (history, uniforms, temperature)
     graph = compile_for_inference(model.sampling_graph(), example)
-    plain = _plain_frozen(model.sampling_graph(), example)
+    plain = compile_for_inference(model.sampling_graph(), example, optimize=False)
     tokens = norm(history)
     gpt = compile_for_inference(model.gpt, (tokens,))
     obs = history[0, -1].numpy().astype(np.float32)

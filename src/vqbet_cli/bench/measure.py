@@ -65,9 +65,8 @@ def inference_speed(policy: Any) -> dict[str, float]:
 
     For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
     as the policy runs it (same dtype; compiled like the policy's own sampling graph when
-    that is on): the yardstick of how much
-    the rest of `act()` costs. The two are timed in alternating blocks, so that a load
-    spike on a shared machine hits both."""
+    that is on): the yardstick of how much the rest of `act()` costs. The two are timed in
+    alternating blocks, so that a load spike on a shared machine hits both."""
     scale = _obs_scale(policy.model)
     stream = observations(policy.obs_dim, WARMUP + LATENCY_CALLS, scale)
     position = itertools.count()

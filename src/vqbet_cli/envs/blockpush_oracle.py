@@ -371,8 +371,12 @@ class MistakenOracle:
         seed = int(rng.integers(2**63))
         self.truth = BlockPushOracle(mode, np.random.default_rng(seed), 0.0)
         self.actor = BlockPushOracle(mode, np.random.default_rng(seed), 0.0, offsets)
-        self.mistaken_stages = sorted(offsets)
         self._handed_over = not offsets
+
+    @property
+    def mistaken_stages(self) -> list[int]:
+        """The pairs (0, 1) whose push goes wrong on purpose."""
+        return sorted(self.actor.aim_offsets)
 
     @property
     def handed_over(self) -> bool:
@@ -391,8 +395,7 @@ class MistakenOracle:
             other = targets[1 - self.actor.pair_of(stage)[1]]
             if _dist(aim, other) < TARGET_CLEARANCE or not _in_bounds(aim, _BLOCK_BOUNDS):
                 del self.actor.aim_offsets[stage]
-        self.mistaken_stages = sorted(self.actor.aim_offsets)
-        self._handed_over = not self.mistaken_stages
+        self._handed_over = not self.actor.aim_offsets
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         label = self.truth.act(obs)

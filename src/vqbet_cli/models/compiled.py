@@ -8,14 +8,16 @@ from typing import Any
 import torch
 
 
-def compile_for_inference(module: torch.nn.Module, example: tuple[Any, ...]) -> Any:
-    """`module` traced on `example`, frozen, and on the CPU passed through TorchScript's
-    inference optimisations (weights pre-transposed for plain matmuls: 8-15% off
-    zoo:pusht's sampling graph at batch 1, `benchmarks/inference_parts.py`). Raises what
-    tracing raises."""
+def compile_for_inference(
+    module: torch.nn.Module, example: tuple[Any, ...], optimize: bool = True
+) -> Any:
+    """`module` traced on `example`, frozen, and (`optimize`, on the CPU) passed through
+    TorchScript's inference optimisations (weights pre-transposed for plain matmuls: 10-18%
+    off zoo:pusht's sampling graph at batch 1, `benchmarks/inference_parts.py`). Raises
+    what tracing raises."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer chatter about constants
         traced = torch.jit.trace(module.eval(), example, check_trace=False)
         frozen = torch.jit.freeze(traced)
         on_cpu = all(t.device.type == "cpu" for t in example if isinstance(t, torch.Tensor))
-        return torch.jit.optimize_for_inference(frozen) if on_cpu else frozen
+        return torch.jit.optimize_for_inference(frozen) if optimize and on_cpu else frozen
