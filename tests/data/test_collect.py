@@ -173,3 +173,67 @@ def test_mistakes_need_an_expert_that_can_make_them(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="mistakes"):
         collect_episodes("blockpush", tmp_path / "x.zarr", 1, mistakes=2.0)
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_takeover_stores_only_the_experts_part(tmp_path: Path) -> None:
+    from vqbet_cli.data.takeover import Takeover
+    from vqbet_cli.envs.blockpush import BlockPushEnv
+
+    takeover = Takeover(("zoo:blockpush",), share=1.0, max_steps=30)
+    summary = collect_episodes("blockpush", tmp_path / "t.zarr", 3, seed=11, takeover=takeover)
+    store = EpisodeStore.open(summary.path)
+    assert validate_store(summary.path) == []
+    assert store.attrs["takeover_policies"] == ["zoo:blockpush"]
+    assert summary.taken_over == 3
+    for i in range(3):
+        lead_in = int(store.meta("lead_in")[i])
+        assert takeover.lead_in(11 + i) == ("zoo:blockpush", lead_in) and 1 <= lead_in <= 30
+        start, _ = BlockPushEnv().reset(seed=11 + i)
+        first = store.episode(i)["obs"][0]
+        # The stored episode begins where the policy left the pusher, not at the start.
+        assert np.abs(first[12:16] - start[12:16]).max() > 0.005
+        # The stored actions are the executed ones (the pusher target's moves).
+        ep = store.episode(i)
+        moves = np.diff(ep["obs"][:, 14:16].astype(np.float64), axis=0)
+        assert np.abs(ep["action"][:-1] - moves).max() < 1e-5
+        if store.meta("success")[i]:
+            assert store.meta("mode")[i] == store.meta("env_mode")[i]
+    again = collect_episodes(
+        "blockpush", tmp_path / "u.zarr", 3, seed=11, takeover=takeover, workers=2
+    )
+    other = EpisodeStore.open(again.path)
+    for i in range(3):
+        assert np.array_equal(store.episode(i)["action"], other.episode(i)["action"])
+
+
+def test_takeover_share_draws_lead_ins_per_seed() -> None:
+    from vqbet_cli.data.takeover import Takeover
+
+    takeover = Takeover(("a", "b"), share=0.5, max_steps=50)
+    lead_ins = [takeover.lead_in(s) for s in range(400)]
+    begun = [(p, n) for p, n in lead_ins if p]
+    assert 0.4 < len(begun) / 400 < 0.6
+    assert all(n == 0 for p, n in lead_ins if p is None)
+    assert min(n for _, n in begun) >= 1 and max(n for _, n in begun) <= 50
+    assert 0.35 < sum(p == "a" for p, _ in begun) / len(begun) < 0.65  # both policies used
+    assert lead_ins == [takeover.lead_in(s) for s in range(400)]
+
+
+def test_takeover_refusals(tmp_path: Path) -> None:
+    from vqbet_cli.data.takeover import Takeover
+    from vqbet_cli.errors import UnknownNameError
+
+    out = tmp_path / "x.zarr"
+    with pytest.raises(UsageError, match="at least one"):
+        collect_episodes("blockpush", out, 1, takeover=Takeover(()))
+    with pytest.raises(UsageError, match="share"):
+        collect_episodes("blockpush", out, 1, takeover=Takeover(("zoo:blockpush",), share=0.0))
+    with pytest.raises(UsageError, match="max-steps"):
+        collect_episodes("blockpush", out, 1, takeover=Takeover(("zoo:blockpush",), max_steps=0))
+    with pytest.raises(NotAvailableError, match="take over"):
+        collect_episodes("line", out, 1, takeover=Takeover(("zoo:blockpush",)))
+    with pytest.raises(UsageError, match="not blockpush"):
+        collect_episodes("blockpush", out, 1, takeover=Takeover(("zoo:blockpush", "zoo:pusht")))
+    with pytest.raises(UnknownNameError):
+        collect_episodes("blockpush", out, 1, takeover=Takeover(("zoo:nothing",)))
+    assert not out.exists()

@@ -406,3 +406,43 @@ def test_oracle_without_phase_memory_still_succeeds(monkeypatch: pytest.MonkeyPa
         oracle = BlockPushOracle(mode, np.random.default_rng(mode))
         final = run_oracle(env, oracle, seed=20 + mode)[-1]
         assert final["is_success"] and final["mode"] == mode
+
+
+@pytest.mark.parametrize("first_mode", [0, 3])
+def test_oracle_takes_over_after_one_pair_in_the_placed_mode(first_mode: int) -> None:
+    env = BlockPushEnv()
+    obs, info = env.reset(seed=4)
+    first = BlockPushOracle(first_mode, np.random.default_rng(0))
+    first.reset(obs)
+    while info["n_placed"] == 0:
+        obs, _, _, _, info = env.step(first.act(obs))
+    # Whatever mode the second oracle was made with, the placed pair decides it.
+    second = BlockPushOracle(3 - first_mode, np.random.default_rng(1))
+    second.take_over(obs, info)
+    assert second.mode == first_mode and second.stage == 1
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(second.act(obs))
+        done = terminated or truncated
+    assert info["is_success"] and info["mode"] == first_mode
+
+
+def test_oracle_takes_over_a_scene_nothing_was_placed_in() -> None:
+    env = BlockPushEnv()
+    obs, info = env.reset(seed=6)
+    for _ in range(15):  # wander off sideways first
+        obs, _, _, _, info = env.step(np.array([0.03, 0.0], np.float32))
+    oracle = BlockPushOracle(1, np.random.default_rng(0))
+    oracle.take_over(obs, info)
+    assert oracle.mode == 1 and oracle.stage == 0
+    infos = run_oracle_from(env, oracle, obs)
+    assert infos[-1]["is_success"] and infos[-1]["mode"] == 1
+
+
+def run_oracle_from(env: BlockPushEnv, oracle: BlockPushOracle, obs: np.ndarray) -> list[dict]:
+    infos = []
+    while True:
+        obs, _, terminated, truncated, info = env.step(oracle.act(obs))
+        infos.append(info)
+        if terminated or truncated:
+            return infos

@@ -1,12 +1,33 @@
 #!/usr/bin/env bash
-# The exact commands that made zoo:blockpush, run from the repository root on a 2-core CPU.
+# The exact commands that made zoo:blockpush, run from the repository root on a 2-core CPU
+# (about 50 minutes of training in all). Three rounds: a policy on plain oracle demos, then
+# twice a policy on demos the oracle finished after an earlier policy began them
+# (`--takeover`, docs/blockpush.md), the second round pooling both earlier policies.
 set -euo pipefail
-RUN=${RUN:-runs/bp-n003}
-DATA=runs/data/blockpush-n003.zarr
-vqbet data collect --env blockpush --episodes 1000 --workers 2 --noise 0.003 --out "$DATA"
-vqbet train --stage all --data "$DATA" --run "$RUN" --config src/vqbet_cli/recipes/blockpush.yaml --device cpu
-# Sampling stays at temperature 1: on seeds 200000-200099 it gave p2 0.67 against 0.59 at
-# temperature 0.5 (never chosen on the reported seeds).
+ROUND0=runs/bp-n003
+ROUND1=runs/bp-takeover
+RUN=${RUN:-runs/bp-takeover2}
+RECIPE=src/vqbet_cli/recipes/blockpush.yaml
+# Checkpoints are evaluated on seeds 200000-200099 while training, never on the reported ones.
+EVALS=(--eval-every 4000 --eval-episodes 100 --eval-seed 200000)
+
+vqbet data collect --env blockpush --episodes 1000 --workers 2 --noise 0.003 \
+  --out runs/data/blockpush-n003.zarr
+vqbet train --stage all --data runs/data/blockpush-n003.zarr --run "$ROUND0" --config "$RECIPE" --device cpu
+
+vqbet data collect --env blockpush --episodes 2000 --workers 2 --noise 0.003 \
+  --takeover "$ROUND0" --takeover-share 0.5 --out runs/data/blockpush-takeover.zarr
+vqbet train --stage all --data runs/data/blockpush-takeover.zarr --run "$ROUND1" --config "$RECIPE" \
+  --device cpu "${EVALS[@]}"
+
+vqbet data collect --env blockpush --episodes 3000 --workers 2 --noise 0.003 \
+  --takeover "$ROUND0" --takeover "$ROUND1" --takeover-share 0.67 \
+  --out runs/data/blockpush-takeover2.zarr
+vqbet train --stage all --data runs/data/blockpush-takeover2.zarr --run "$RUN" --config "$RECIPE" \
+  --device cpu "${EVALS[@]}"
+
+# The last step (20000) was also the best on seeds 200000-200099 (p2 0.81). Sampling stays
+# at temperature 1.
 vqbet zoo add "$RUN" --name blockpush --out zoo/blockpush --force \
-  --description "VQ-BeT on 1000 BlockPush oracle demos (4 modes), trained on a 2-core CPU"
+  --description "VQ-BeT on BlockPush oracle demos (4 modes) with two rounds of takeover demos, trained on a 2-core CPU"
 vqbet eval --policy zoo:blockpush --env blockpush --episodes 100 --seed 100000

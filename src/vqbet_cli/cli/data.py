@@ -288,6 +288,19 @@ def collect(
         help="Share of sub-tasks the expert gets wrong on purpose and recovers from; only "
         "the recovery is stored (demos of recovery; BlockPush).",
     ),
+    takeover: list[str] = typer.Option(
+        [],
+        "--takeover",
+        help="A trained policy (run, folder or zoo:NAME) that begins a share of the episodes; "
+        "the expert takes over and only its steps are stored (demos from the policy's own "
+        "mistakes; BlockPush). Repeat for several policies, one drawn per episode.",
+    ),
+    takeover_share: float = typer.Option(
+        0.5, "--takeover-share", help="Share of the episodes the policy begins."
+    ),
+    takeover_max_steps: int = typer.Option(
+        200, "--takeover-max-steps", help="The policy's steps are drawn from 1 .. this."
+    ),
     workers: int = typer.Option(1, "--workers", help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -295,6 +308,7 @@ def collect(
     import dataclasses
 
     from vqbet_cli.data.collect import collect_episodes
+    from vqbet_cli.data.takeover import Takeover
 
     with progress_bar("collecting", total=episodes) as bar:
         summary = collect_episodes(
@@ -308,6 +322,9 @@ def collect(
             progress=lambda done, total: bar.update(done, total),
             record_clean=record_clean,
             mistakes=mistakes,
+            takeover=(
+                Takeover(tuple(takeover), takeover_share, takeover_max_steps) if takeover else None
+            ),
         )
     if as_json:
         print_json(dataclasses.asdict(summary))
@@ -315,6 +332,7 @@ def collect(
     modes = ", ".join(f"{m}: {c}" for m, c in summary.mode_counts.items())
     out.print(
         f"wrote {summary.path}: {summary.episodes} episodes, {summary.steps} steps, "
-        f"expert success {summary.success_rate:.3f}; episodes per mode {modes}",
+        f"expert success {summary.success_rate:.3f}; episodes per mode {modes}"
+        + (f"; {summary.taken_over} begun by a policy" if takeover else ""),
         highlight=False,
     )

@@ -20,6 +20,7 @@ import numpy as np
 
 from vqbet_cli.artifacts import ensure_writable_target, replace_path
 from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.data.takeover import Takeover, check_takeover, run_lead_in
 from vqbet_cli.envs.registry import get_spec, make_env, resolve_target
 from vqbet_cli.errors import NotAvailableError, UsageError
 
@@ -34,6 +35,7 @@ class ExpertEpisode:
     mode: int  # the expert's chosen behaviour (-1 when it has none)
     success: bool
     env_mode: int  # the behaviour the environment saw completed (-1: none)
+    lead_in: int = 0  # policy steps before the expert took over (`--takeover`), not stored
 
 
 @dataclass
@@ -44,6 +46,7 @@ class CollectSummary:
     success_rate: float
     mode_counts: dict[int, int]
     interrupted: bool
+    taken_over: int = 0  # episodes the expert finished after a policy began them
 
 
 def expert_factory(env_name: str) -> Callable[..., Any]:
@@ -63,7 +66,12 @@ def check_mistakes(env_name: str, mistakes: float) -> None:
 
 
 def run_expert_episode(
-    env_name: str, seed: int, noise: float, record_clean: bool = False, mistakes: float = 0.0
+    env_name: str,
+    seed: int,
+    noise: float,
+    record_clean: bool = False,
+    mistakes: float = 0.0,
+    takeover: Takeover | None = None,
 ) -> ExpertEpisode:
     """One episode of the environment's expert from `seed`.
 
@@ -71,12 +79,23 @@ def run_expert_episode(
     (its `clean_action`) is stored: the demos then show how to recover from perturbations
     instead of teaching the noise itself. With `mistakes`, that share of the expert's
     sub-tasks goes wrong on purpose and is recovered from; what is stored is what the
-    correct expert did (its `label_action`), never the mistake."""
+    correct expert did (its `label_action`), never the mistake. With `takeover`, the episode
+    may begin with that policy (see `vqbet_cli.data.takeover`); only the expert's part is
+    stored."""
     env = make_env(env_name)
     options = {"mistakes": mistakes} if mistakes > 0 else {}
     expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise, **options)
     obs, info = env.reset(seed=seed)
     expert.reset(obs)
+    lead_policy, lead_in = takeover.lead_in(seed) if takeover else (None, 0)
+    if lead_policy:
+        obs, info, ended = run_lead_in(env, obs, info, lead_policy, seed, lead_in)
+        if ended:  # the policy finished on its own: nothing left to demonstrate from there
+            lead_in = 0
+            obs, info = env.reset(seed=seed)
+            expert.reset(obs)
+        else:
+            expert.take_over(obs, info)
     observations, actions = [], []
     while True:
         action = np.asarray(expert.act(obs), dtype=np.float32)
@@ -96,10 +115,11 @@ def run_expert_episode(
         mode=int(getattr(expert, "mode", -1)),
         success=bool(info.get("is_success", False)),
         env_mode=int(info.get("mode", -1)),
+        lead_in=lead_in,
     )
 
 
-def _episode_job(job: tuple[str, int, float, bool, float]) -> ExpertEpisode:
+def _episode_job(job: tuple[str, int, float, bool, float, Takeover | None]) -> ExpertEpisode:
     return run_expert_episode(*job)
 
 
@@ -117,15 +137,19 @@ def _episodes(
     workers: int,
     record_clean: bool,
     mistakes: float = 0.0,
+    takeover: Takeover | None = None,
 ) -> Iterator[ExpertEpisode]:
-    jobs = [(env_name, s, noise, record_clean, mistakes) for s in seeds]
+    jobs = [(env_name, s, noise, record_clean, mistakes, takeover) for s in seeds]
     if workers <= 1:
         yield from map(_episode_job, jobs)
         return
     import multiprocessing as mp
 
-    # Forked workers start instantly; results arrive in seed order.
-    with mp.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
+    # Forked workers start instantly; results arrive in seed order. Policies (`takeover`)
+    # run torch, whose OpenMP threads do not survive a fork of a process that already used
+    # them: such workers are spawned fresh instead.
+    context = mp.get_context("spawn" if takeover else "fork")
+    with context.Pool(workers, initializer=_ignore_sigint) as pool:
         try:
             yield from pool.imap(_episode_job, jobs, chunksize=4)
         except BaseException:
@@ -145,6 +169,7 @@ def collect_episodes(
     progress: Progress | None = None,
     record_clean: bool = False,
     mistakes: float = 0.0,
+    takeover: Takeover | None = None,
 ) -> CollectSummary:
     """Write `episodes` expert episodes to the store `out`.
 
@@ -160,6 +185,8 @@ def collect_episodes(
     out = Path(out)
     expert_factory(env_name)
     check_mistakes(env_name, mistakes)
+    if takeover:
+        check_takeover(takeover, env_name)
     ensure_writable_target(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
@@ -175,15 +202,25 @@ def collect_episodes(
             "record_clean": record_clean,
             "mistakes": mistakes,
             "seed0": seed,
+            **(
+                {
+                    "takeover_policies": list(takeover.policies),
+                    "takeover_share": takeover.share,
+                    "takeover_max_steps": takeover.max_steps,
+                }
+                if takeover
+                else {}
+            ),
         },
     )
     seeds = list(range(seed, seed + episodes))
     modes: dict[int, int] = {}
-    successes = 0
+    successes = taken_over = 0
     interrupted = False
     try:
         for done, ep in enumerate(
-            _episodes(env_name, seeds, noise, workers, record_clean, mistakes), start=1
+            _episodes(env_name, seeds, noise, workers, record_clean, mistakes, takeover),
+            start=1,
         ):
             store.append_episode(
                 {"obs": ep.obs, "action": ep.actions},
@@ -192,9 +229,11 @@ def collect_episodes(
                     "env_mode": np.int64(ep.env_mode),
                     "success": np.bool_(ep.success),
                     "seed": np.int64(ep.seed),
+                    "lead_in": np.int64(ep.lead_in),
                 },
             )
             successes += ep.success
+            taken_over += ep.lead_in > 0
             modes[ep.mode] = modes.get(ep.mode, 0) + 1
             if progress:
                 progress(done, episodes)
@@ -216,6 +255,7 @@ def collect_episodes(
         success_rate=successes / n if n else 0.0,
         mode_counts=dict(sorted(modes.items())),
         interrupted=interrupted,
+        taken_over=taken_over,
     )
     if interrupted:
         raise CollectInterrupted(summary)

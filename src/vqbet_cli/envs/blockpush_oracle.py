@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from typing import Any
 
 import numpy as np
 
@@ -212,6 +213,17 @@ class BlockPushOracle:
         self._stage = 0
         self._phase = "approach"
         self._path = None
+
+    def take_over(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Finish an episode someone else began (`vqbet data collect --takeover`): the pairs
+        already placed (`info["placements"]`) stay done, and a placed first pair fixes the
+        mode, so the episode's mode is the one the environment will report."""
+        self.reset(obs)
+        placements = info.get("placements", [])
+        if placements:
+            block, target = (int(v) for v in placements[0])
+            self.mode = 2 * block + target
+        self._stage = min(len(placements), 2)
 
     def pair_of(self, stage: int) -> tuple[int, int]:
         """(block, target) of pair `stage` (0 or 1) in this oracle's mode."""

@@ -27,3 +27,6 @@ train:
   log_every: 50
   holdout_fraction: 0.0
   seed: 0
+  eval_every: 4000
+  eval_episodes: 100
+  eval_seed: 200000
