@@ -120,3 +120,29 @@ def test_rgb_array_rendering() -> None:
     frame = env.render()
     env.close()
     assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8 and frame.std() > 0
+
+
+def test_the_expert_takes_over_after_another_did_a_task_and_wandered_off() -> None:
+    env = KitchenEnv()
+    obs, info = env.reset(seed=5)
+    first = KitchenExpert(
+        env, ["slide cabinet", "kettle", "microwave", "light switch"], np.random.default_rng(0)
+    )
+    plan = ["top burner", "slide cabinet", "bottom burner", "hinge cabinet"]
+    second = KitchenExpert(env, plan, np.random.default_rng(1))
+    first.reset(obs)
+    second.reset(obs)  # at the episode's start, as a collection does: it learns the home pose
+    while info.get("n_completed", 0) == 0:
+        obs, _, _, _, info = env.step(first.act(obs))
+    for _ in range(10):  # then drift somewhere the expert never goes
+        obs, _, _, _, info = env.step(np.full(9, 0.1, np.float32))
+    second.take_over(obs, info)
+    # The done task stays first; the rest of the plan follows, without the done one.
+    assert second.tasks == ["slide cabinet", "top burner", "bottom burner", "hinge cabinet"]
+    assert second.mode == order_mode(second.tasks)
+    while True:
+        obs, _, terminated, truncated, info = env.step(second.act(obs))
+        if terminated or truncated:
+            break
+    assert info["is_success"] and env.completed == second.tasks
+    assert info["mode"] == second.mode

@@ -293,7 +293,7 @@ def collect(
         "--takeover",
         help="A trained policy (run, folder or zoo:NAME) that begins a share of the episodes; "
         "the expert takes over and only its steps are stored (demos from the policy's own "
-        "mistakes; BlockPush). Repeat for several policies, one drawn per episode.",
+        "mistakes; BlockPush, Kitchen). Repeat for several policies, one drawn per episode.",
     ),
     takeover_share: float = typer.Option(
         0.5, "--takeover-share", help="Share of the episodes the policy begins."

@@ -141,7 +141,20 @@ class KitchenExpert:
     def reset(self, obs: np.ndarray) -> None:
         self.arm = ArmController(self.env)
         self.home_qpos = self.env.data.qpos[:7].copy()
-        self._script = self._episode()
+        self._script = self._episode(self.tasks)
+
+    def take_over(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Finish an episode someone else began since `reset` (`vqbet data collect
+        --takeover`): the tasks already completed (`info["completed"]`) stay done and come
+        first in the order, the rest of this expert's plan follows. The arm first backs off
+        and returns to the episode's home posture, as between its own tasks."""
+        assert self._script is not None, "call reset() at the episode's start first"
+        done = [TASKS[int(i)] for i in info.get("completed", [])][: len(self.tasks)]
+        left = [t for t in self.tasks if t not in done][: len(self.tasks) - len(done)]
+        self.tasks = done + left
+        self.mode = ORDERS.index(tuple(TASKS.index(t) for t in self.tasks))
+        self.arm.new_waypoint()  # no steady-state error learnt while the policy moved
+        self._script = self._episode(left, retreat_first=True)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         assert self._script is not None, "call reset() first"
@@ -155,7 +168,7 @@ class KitchenExpert:
         return self.clean_action
 
     # ----- the episode --------------------------------------------------------------
-    def _episode(self) -> Script:
+    def _episode(self, tasks: list[str], retreat_first: bool = False) -> Script:
         scripts: dict[str, Callable[[], Script]] = {
             "microwave": self._microwave,
             "kettle": self._kettle,
@@ -165,9 +178,11 @@ class KitchenExpert:
             "bottom burner": lambda: self._knob("knob2_site", "bottom burner"),
             "top burner": lambda: self._knob("knob4_site", "top burner"),
         }
-        for index, task in enumerate(self.tasks):
+        if retreat_first:
+            yield from self._retreat()
+        for index, task in enumerate(tasks):
             yield from scripts[task]()
-            if index < len(self.tasks) - 1:
+            if index < len(tasks) - 1:
                 yield from self._retreat()
 
     def _done(self, task: str, margin: float = 0.0) -> bool:
