@@ -237,3 +237,18 @@ def test_takeover_refusals(tmp_path: Path) -> None:
     with pytest.raises(UnknownNameError):
         collect_episodes("blockpush", out, 1, takeover=Takeover(("zoo:nothing",)))
     assert not out.exists()
+
+
+def test_an_episode_the_policy_finishes_is_the_seeds_plain_episode(tmp_path: Path) -> None:
+    from vqbet_cli.data.takeover import Takeover
+
+    # Seed 49 draws a 347-step lead-in, and zoo:blockpush places both blocks well within it:
+    # the episode stored is then the oracle's own episode of that seed.
+    takeover = Takeover(("zoo:blockpush",), share=1.0, max_steps=350)
+    assert takeover.lead_in(49)[1] == 347
+    led = collect_episodes("blockpush", tmp_path / "a.zarr", 1, seed=49, takeover=takeover)
+    plain = collect_episodes("blockpush", tmp_path / "b.zarr", 1, seed=49)
+    a, b = EpisodeStore.open(led.path), EpisodeStore.open(plain.path)
+    assert led.taken_over == 0 and int(a.meta("lead_in")[0]) == 0
+    assert np.array_equal(a.episode(0)["action"], b.episode(0)["action"])
+    assert np.array_equal(a.episode(0)["obs"], b.episode(0)["obs"])

@@ -84,16 +84,20 @@ def run_expert_episode(
     stored."""
     env = make_env(env_name)
     options = {"mistakes": mistakes} if mistakes > 0 else {}
-    expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise, **options)
-    obs, info = env.reset(seed=seed)
-    expert.reset(obs)
+
+    def start() -> tuple[Any, np.ndarray, dict[str, Any]]:
+        expert = expert_factory(env_name)(env, np.random.default_rng(seed), noise, **options)
+        obs, info = env.reset(seed=seed)
+        expert.reset(obs)
+        return expert, obs, info
+
+    expert, obs, info = start()
     lead_policy, lead_in = takeover.lead_in(seed) if takeover else (None, 0)
     if lead_policy:
         obs, info, ended = run_lead_in(env, obs, info, lead_policy, seed, lead_in)
-        if ended:  # the policy finished on its own: nothing left to demonstrate from there
+        if ended:  # the policy finished on its own: record the seed's plain episode instead
             lead_in = 0
-            obs, info = env.reset(seed=seed)
-            expert.reset(obs)
+            expert, obs, info = start()
         else:
             expert.take_over(obs, info)
     observations, actions = [], []

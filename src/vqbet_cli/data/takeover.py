@@ -56,8 +56,11 @@ def check_takeover(takeover: Takeover, env_name: str) -> None:
         shapes = (env.observation_space.shape, env.action_space.shape)
     finally:
         env.close()
+    # Loaded afresh for each collection (a run may have been retrained since the last
+    # one) and kept: a one-process collection then runs these very policies.
+    _POLICIES.clear()
     for name in takeover.policies:
-        policy = load_policy(name)
+        policy = _POLICIES[name] = load_policy(name)
         dims = ((policy.obs_dim,), (policy.action_dim,))
         if policy.env not in (None, env_name) or dims != shapes:
             raise UsageError(

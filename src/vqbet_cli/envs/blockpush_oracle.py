@@ -31,6 +31,7 @@ from vqbet_cli.envs.blockpush import (
     PUSHER_RADIUS,
     WORKSPACE,
     BlockPushEnv,
+    placement_mode,
 )
 
 SPEED_RANGE = (0.03, 0.035)  # metres per step, drawn once per episode
@@ -221,8 +222,7 @@ class BlockPushOracle:
         self.reset(obs)
         placements = info.get("placements", [])
         if placements:
-            block, target = (int(v) for v in placements[0])
-            self.mode = 2 * block + target
+            self.mode = placement_mode(placements)
         self._stage = min(len(placements), 2)
 
     def pair_of(self, stage: int) -> tuple[int, int]:
