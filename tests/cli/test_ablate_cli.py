@@ -129,3 +129,40 @@ def test_other_methods_train_as_arms_without_a_tokenizer(base_run: Path) -> None
     assert not (study.arm_dir(study.variants[1], 0) / "tokenizer").exists()
     assert load_run_config(study.arm_dir(study.variants[2], 0)).method == "bet"
     assert set(arms["bc"]["metrics"]) == {"p2", "p1", "mode_entropy_bits"}
+
+
+def test_an_arm_of_another_method_keeps_only_the_bases_sampling_seed(
+    base_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import vqbet_cli.models.policy as policy_module
+    from vqbet_cli.ablate.study import Study, prepare, run_study
+    from vqbet_cli.ablate.variants import method_variants
+    from vqbet_cli.train.runs import load_run_config
+
+    # The base recommends VQ-BeT-specific sampling; only its seed applies to a BC arm.
+    (base_run / "sampling.yaml").write_text("temperature: 0.5\nchunk_mode: receding\nseed: 7\n")
+    seen = {}
+    real_load = policy_module.load_policy
+
+    def recording_load(path, device="cpu", sampling=None, checkpoint=None):
+        policy = real_load(path, device=device, sampling=sampling, checkpoint=checkpoint)
+        seen[Path(path).name] = policy.sampling
+        return policy
+
+    monkeypatch.setattr(policy_module, "load_policy", recording_load)
+    cfg = load_run_config(base_run)
+    study = Study(
+        base=base_run,
+        base_cfg=cfg,
+        folder=base_run / "comparisons" / "y",
+        variants=method_variants(cfg, ["bc"]),
+        seeds=[0],
+        steps=cfg.train.steps,
+        episodes=1,
+        eval_seed=100000,
+    )
+    prepare(study, force=False)
+    run_study(study)
+    base, bc = seen["base"], seen["bc-s0"]
+    assert (base.temperature, base.chunk_mode, base.seed) == (0.5, "receding", 7)
+    assert (bc.temperature, bc.chunk_mode, bc.seed) == (1.0, "average", 7)

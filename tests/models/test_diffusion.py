@@ -216,6 +216,38 @@ def test_runs_inside_the_policy_wrapper() -> None:
         np.testing.assert_allclose(together_step[1], alone_step[0], atol=1e-6)
 
 
+def _predictions_in_steps(policy: object, steps: int) -> int:
+    """How many times `policy` predicts over `steps` acts from one observation."""
+    calls = 0
+    predict = policy._predict  # type: ignore[attr-defined]
+
+    def counting() -> np.ndarray:
+        nonlocal calls
+        calls += 1
+        return predict()
+
+    policy._predict = counting  # type: ignore[attr-defined]
+    policy.reset(1)  # type: ignore[attr-defined]
+    obs = np.zeros((1, OBS_DIM), dtype=np.float32)
+    for _ in range(steps):
+        policy.act_batch(obs)  # type: ignore[attr-defined]
+    return calls
+
+
+def test_executes_half_of_each_chunk_open_loop_by_default() -> None:
+    from vqbet_cli.models.policy import Policy, SamplingConfig
+
+    model = _model("conv", chunk=6)
+    policy = Policy(model, {}, SamplingConfig())
+    assert (policy.sampling.chunk_mode, policy.sampling.action_horizon) == ("receding", 3)
+    assert _predictions_in_steps(policy, 9) == 3
+    # Told otherwise, it predicts at every step (closed loop), or executes the whole chunk.
+    average = Policy(model, {}, SamplingConfig(chunk_mode="average"))
+    assert _predictions_in_steps(average, 9) == 9
+    whole = Policy(model, {}, SamplingConfig(chunk_mode="receding", action_horizon=6))
+    assert _predictions_in_steps(whole, 9) == 2
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [

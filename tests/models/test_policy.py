@@ -61,4 +61,7 @@ def test_masking_is_refused_without_recorded_usage_and_for_baselines(
     bc = get_method("bc").build(BCConfig(obs_window=2, chunk=1), 20, 2, fit, None)
     with pytest.raises(UsageError, match="VQ-BeT"):
         Policy(bc, {"method": "bc"}, SamplingConfig(mask_dead_codes=True))
-    assert load_policy(run).sampling.mask_dead_codes is False
+    loaded = load_policy(run)
+    assert loaded.sampling.mask_dead_codes is False
+    # VQ-BeT predicts at every step and averages overlapping chunks unless told otherwise.
+    assert loaded.sampling.chunk_mode == "average"

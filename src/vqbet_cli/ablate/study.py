@@ -11,6 +11,7 @@ Layout of `<base>/ablations/<id>/`:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from collections.abc import Callable
@@ -199,14 +200,21 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
     from vqbet_cli.evaluate.stats import metric_mean
-    from vqbet_cli.models.policy import default_sampling, load_policy
+    from vqbet_cli.models.policy import SamplingConfig, default_sampling, load_policy
     from vqbet_cli.train.evaluation import evaluation_env
     from vqbet_cli.train.runs import load_run_config
 
     cfg = load_run_config(source)
     env = evaluation_env(EpisodeStore.open(cfg.data).env)
     # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
-    sampling = default_sampling(study.base, **variant.sampling)
+    # An arm of another method keeps only the seed: the rest is tuned to the base's method
+    # (a diffusion arm executes its chunks its own way, see `default_execution`).
+    sampling = default_sampling(study.base)
+    if cfg.method != study.base_cfg.method:
+        sampling = SamplingConfig(seed=sampling.seed)
+    sampling = dataclasses.replace(
+        sampling, **{k: v for k, v in variant.sampling.items() if v is not None}
+    )
     policy = load_policy(source, device=study.device, sampling=sampling)
     seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
     summary = summarise(env, seeds, run_episodes(policy, env, seeds))

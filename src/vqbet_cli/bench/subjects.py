@@ -28,7 +28,10 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
     if hasattr(cfg, "validate"):
         cfg.validate()
     model = method.build(cfg, reference.obs_dim, reference.action_dim, None, None)
-    return Policy(model, {"env": reference.env, "method": name}, SamplingConfig(), device)
+    # Every method predicts at every step, so a step's latency is one prediction's cost
+    # (receding horizon would hide a diffusion prediction behind the steps that reuse it).
+    sampling = SamplingConfig(chunk_mode="average")
+    return Policy(model, {"env": reference.env, "method": name}, sampling, device)
 
 
 def subject_policy(policy_path: str, name: str, device: str, diffusion_steps: int) -> Policy:

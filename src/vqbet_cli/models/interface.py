@@ -27,5 +27,11 @@ class WindowChunkModel(nn.Module):
     def random_numbers(self) -> int:
         return 0
 
+    @property
+    def default_execution(self) -> tuple[str, int]:
+        """How a policy executes this model's chunks unless its sampling says otherwise:
+        the chunk mode and the actions executed per prediction in "receding" mode."""
+        return "average", self.chunk
+
     def inference_modules(self) -> list[nn.Module]:
         return []

@@ -10,6 +10,7 @@ all use this object.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +28,10 @@ CHUNK_MODES = ("average", "receding")
 @dataclass
 class SamplingConfig:
     temperature: float = 1.0  # 0 = argmax
-    chunk_mode: str = "average"  # closed loop with averaging, or "receding" (open loop)
-    action_horizon: int | None = None  # receding: actions executed per prediction (default n)
+    # "average" (closed loop, overlapping chunks averaged) or "receding" (open loop);
+    # None: the model's default (`default_execution`: average, diffusion receding).
+    chunk_mode: str | None = None
+    action_horizon: int | None = None  # receding: actions per prediction (None: the model's)
     seed: int = 0
     # Give code combinations the training data never used probability 0 (VQ-BeT only).
     mask_dead_codes: bool = False
@@ -76,7 +79,12 @@ class Policy:
         for module in self.model.inference_modules():
             module.to(self.device, INFERENCE_DTYPE)
         self.info = info
-        self.sampling = sampling or SamplingConfig()
+        mode, horizon = model.default_execution
+        self.sampling = dataclasses.replace(sampling or SamplingConfig())
+        if self.sampling.chunk_mode is None:
+            self.sampling.chunk_mode = mode
+        if self.sampling.action_horizon is None:
+            self.sampling.action_horizon = horizon if self.sampling.chunk_mode == mode else None
         if self.sampling.mask_dead_codes:
             if not hasattr(self.model, "mask_dead_codes"):
                 raise UsageError(

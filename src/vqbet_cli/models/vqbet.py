@@ -47,7 +47,7 @@ class VQBeT(nn.Module):
     def tokenizer(self) -> ActionTokenizer:
         return self.__dict__["tokenizer"]
 
-    # What `Policy` needs of any policy model (baselines provide the same four).
+    # What `Policy` needs of any policy model (baselines provide the same).
     @property
     def chunk(self) -> int:
         return self.tokenizer.cfg.chunk
@@ -64,6 +64,11 @@ class VQBeT(nn.Module):
     def random_numbers(self) -> int:
         """Uniform numbers one prediction of one row consumes: one per code layer."""
         return self.tokenizer.cfg.layers
+
+    @property
+    def default_execution(self) -> tuple[str, int]:
+        """Closed loop: predict at every step, average the overlapping chunks."""
+        return "average", self.chunk
 
     def inference_modules(self) -> list[nn.Module]:
         """Modules outside this one that inference uses (moved with it by `Policy`)."""

@@ -237,6 +237,14 @@ class DiffusionPolicy(WindowChunkModel):
         return len(self.schedule.timesteps(self.cfg.scheduler, self.cfg.inference_steps))
 
     @property
+    def default_execution(self) -> tuple[str, int]:
+        """Receding horizon, executing the first half of each predicted chunk open loop
+        (Chi et al. execute 8 of 16). Averaging the overlapping chunks of closed-loop
+        prediction, VQ-BeT's default, mixes independently sampled modes: on BlockPush it
+        left a trained Diffusion-T at p1 0.15 where receding horizon 4 reached 0.8."""
+        return "receding", max(1, self.chunk // 2)
+
+    @property
     def random_numbers(self) -> int:
         """Uniforms one prediction of one row consumes: the initial noise, plus DDPM's
         per-step noise (one block per step; the last step's block is drawn but unused)."""
