@@ -18,6 +18,7 @@ from vqbet_cli.artifacts import atomic_directory, load_tensors, save_tensors
 from vqbet_cli.errors import ArtifactError
 
 KEEP = 2
+AVERAGED_FILE = "averaged.safetensors"
 
 
 def _flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -52,12 +53,17 @@ def save_checkpoint(
     sampler_state: dict[str, torch.Tensor],
     extra: dict[str, Any] | None = None,
     keep: int = KEEP,
+    averaged: torch.nn.Module | None = None,
 ) -> Path:
-    """Write `folder/step_XXXXXXX/` atomically and keep only the `keep` newest checkpoints."""
+    """Write `folder/step_XXXXXXX/` atomically and keep only the `keep` newest checkpoints.
+
+    `averaged`: the moving average of the weights, if the run keeps one (AVERAGED_FILE)."""
     target = Path(folder) / f"step_{step:07d}"
     optim_tensors, optim_meta = _flatten_optimizer(optimizer.state_dict())
     with atomic_directory(target, force=True) as tmp:
         save_tensors(tmp / "model.safetensors", model.state_dict())
+        if averaged is not None:
+            save_tensors(tmp / AVERAGED_FILE, averaged.state_dict())
         save_tensors(
             tmp / "state.safetensors",
             {
@@ -80,14 +86,25 @@ def latest_checkpoint(folder: Path) -> Path | None:
 
 
 def load_checkpoint(
-    path: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer
+    path: Path,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    averaged: torch.nn.Module | None = None,
 ) -> tuple[int, dict[str, torch.Tensor], dict[str, Any]]:
-    """Restore model, optimiser and the global RNG; return (step, sampler state, extra)."""
+    """Restore model, optimiser, the global RNG and (`averaged`) the weight average;
+    return (step, sampler state, extra)."""
     try:
         meta = json.loads((Path(path) / "state.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ArtifactError(f"{path}: unreadable checkpoint ({exc})") from exc
     model.load_state_dict(load_tensors(Path(path) / "model.safetensors"))
+    if averaged is not None:
+        if not (Path(path) / AVERAGED_FILE).exists():
+            raise ArtifactError(
+                f"{path}: the checkpoint has no weight average, which this run's config"
+                " keeps; resume with the config it was trained with"
+            )
+        averaged.load_state_dict(load_tensors(Path(path) / AVERAGED_FILE))
     tensors = load_tensors(Path(path) / "state.safetensors")
     optimizer.load_state_dict(_unflatten_optimizer(tensors, meta.pop("optimizer")))
     torch.set_rng_state(tensors["rng.torch"])

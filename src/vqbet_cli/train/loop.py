@@ -13,6 +13,7 @@ from typing import Protocol
 import torch
 
 from vqbet_cli.artifacts import atomic_write_text
+from vqbet_cli.train.average import WeightAverage
 from vqbet_cli.train.checkpoint import KEEP, latest_checkpoint, load_checkpoint, save_checkpoint
 from vqbet_cli.train.data import BatchSampler
 
@@ -80,8 +81,10 @@ def train_loop(
     description: str,
     keep_checkpoints: int = KEEP,
     hook: LoopHook | None = None,
+    average: WeightAverage | None = None,
 ) -> LoopResult:
-    """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates."""
+    """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates.
+    `average` follows the weights after every step and is checkpointed with them."""
     from rich.progress import (
         BarColumn,
         Progress,
@@ -94,7 +97,8 @@ def train_loop(
 
     start_step, elapsed = 0, 0.0
     if resume and (ckpt := latest_checkpoint(checkpoint_dir)) is not None:
-        start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer)
+        averaged = None if average is None else average.model
+        start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer, averaged)
         sampler.load_state(sampler_state)
         elapsed = float(extra.get("elapsed_s", 0.0))
         trim_log(log_path, start_step)
@@ -123,6 +127,7 @@ def train_loop(
             sampler.state(),
             {"elapsed_s": elapsed + time.perf_counter() - session_start},
             keep=keep_checkpoints,
+            averaged=None if average is None else average.model,
         )
 
     model.train()
@@ -143,6 +148,8 @@ def train_loop(
                 if grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
                 optimizer.step()
+                if average is not None:
+                    average.update(model, step)
                 step += 1
                 run_s = elapsed + time.perf_counter() - session_start
                 rate = (

@@ -37,6 +37,8 @@ from vqbet_cli.errors import ArtifactError, DataError, UsageError
 from vqbet_cli.models.methods import FitData, Method, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
+from vqbet_cli.train.average import WeightAverage
+from vqbet_cli.train.checkpoint import AVERAGED_FILE
 from vqbet_cli.train.data import (
     BatchSampler,
     Demonstrations,
@@ -349,6 +351,10 @@ def train_policy(
     sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
     out = Path(run) / POLICY
+    # A method that trains with a moving average of its weights (Diffusion Policy) is
+    # evaluated and saved as that average.
+    average = weight_average(model, mcfg)
+    trained = model if average is None else average.model
 
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         idx = idx.to(dev)
@@ -359,7 +365,7 @@ def train_policy(
 
     evaluation = PeriodicEvaluation(
         run,
-        model,
+        trained,
         env=demos.env,
         train=tcfg,
         sampling=default_sampling(Path(run)),
@@ -383,8 +389,9 @@ def train_policy(
         resume=resume,
         description="policy",
         hook=evaluation,
+        average=average,
     )
-    model.cpu()
+    model = trained.cpu()
     if tok is not None:
         tok.cpu()
     metrics: dict[str, Any] = {
@@ -407,6 +414,14 @@ def train_policy(
             policy_hash=policy_hash,
         )
     return metrics
+
+
+def weight_average(model: torch.nn.Module, mcfg: Any) -> WeightAverage | None:
+    """The moving average of the weights a method's config asks for (`ema_power` > 0)."""
+    power = float(getattr(mcfg, "ema_power", 0.0))
+    if power <= 0:
+        return None
+    return WeightAverage(model, power, float(mcfg.ema_max_decay))
 
 
 def _policy_optimizer(
@@ -527,7 +542,9 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
         )
     cfg = load_run_config(run)
     method = get_method(cfg.method)
-    tensors = load_tensors(folder / "model.safetensors")
+    # A run that keeps a weight average is evaluated and saved as that average.
+    weights = folder / AVERAGED_FILE
+    tensors = load_tensors(weights if weights.exists() else folder / "model.safetensors")
     obs_dim = int(tensors["obs_normalizer.mean"].shape[0])
     env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
     info: dict[str, Any] = {"env": env, "checkpoint": step}

@@ -51,6 +51,10 @@ class DiffusionConfig:
     n_layer: int = 4
     n_head: int = 4
     dropout: float = 0.0
+    # Training keeps a moving average of the weights and saves that (Chi et al.: power
+    # 0.75, at most 0.9999; vqbet_cli.train.average). 0 trains and saves the raw weights.
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
 
     def validate(self) -> None:
         """Raise UsageError on values the model cannot be built or run with."""
@@ -71,6 +75,8 @@ class DiffusionConfig:
             raise UsageError("diffusion clip_sample must be >= 0 (0 = no clipping)")
         if not 0 <= self.dropout < 1:
             raise UsageError("diffusion dropout must be in [0, 1)")
+        if not self.ema_power >= 0 or not 0 <= self.ema_max_decay < 1:
+            raise UsageError("diffusion needs ema_power >= 0 and ema_max_decay in [0, 1)")
         if self.backbone == "conv":
             if self.levels < 1 or self.kernel < 1 or self.kernel % 2 == 0:
                 raise UsageError("diffusion conv needs levels >= 1 and an odd kernel")
