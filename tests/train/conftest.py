@@ -1,8 +1,10 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pytest
 
 from vqbet_cli.data.store import EpisodeStore
 
@@ -49,3 +51,20 @@ def make_store(
                 {"obs": obs.astype(np.float32), "action": actions.astype(np.float32)}
             )
     return path
+
+
+def interrupt_after_checkpoint(monkeypatch: pytest.MonkeyPatch, stop: int) -> None:
+    """Make training raise KeyboardInterrupt right after writing its checkpoint at `stop`,
+    as a Ctrl-C there would; later checkpoints are written normally."""
+    import vqbet_cli.train.loop as loop
+
+    real_save = loop.save_checkpoint
+
+    def save_then_stop(folder: Path, step: int, *args: Any, **kwargs: Any) -> Path:
+        path = real_save(folder, step, *args, **kwargs)
+        if step == stop:
+            monkeypatch.setattr(loop, "save_checkpoint", real_save)
+            raise KeyboardInterrupt
+        return path
+
+    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)

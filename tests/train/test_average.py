@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.train.conftest import make_store
+from tests.train.conftest import interrupt_after_checkpoint, make_store
 from vqbet_cli.artifacts import load_tensors
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.errors import ArtifactError
@@ -82,19 +82,9 @@ def test_the_policy_is_the_average_and_resuming_reproduces_it(
 
     # Interrupted after the checkpoint at step 6 and resumed: the same average.
     parts, cfg = _run(tmp_path, "parts", DIFFUSION)
-    import vqbet_cli.train.loop as loop
-
-    real_save = loop.save_checkpoint
-
-    def save_then_stop(folder, step, *args, **kwargs):
-        real_save(folder, step, *args, **kwargs)
-        if step == 6:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)
+    interrupt_after_checkpoint(monkeypatch, 6)
     with pytest.raises(KeyboardInterrupt):
         train_policy(parts, cfg)
-    monkeypatch.setattr(loop, "save_checkpoint", real_save)
     train_policy(parts, cfg, resume=True)
     resumed = load_tensors(parts / "policy" / "weights.safetensors")
     assert all(torch.equal(saved[k], resumed[k]) for k in saved)

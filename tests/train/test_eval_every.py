@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.train.conftest import make_store
+from tests.train.conftest import interrupt_after_checkpoint, make_store
 from vqbet_cli.artifacts import load_tensors, read_manifest
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import RunConfig
@@ -229,21 +229,6 @@ def test_a_later_tie_is_not_better_and_pruning_keeps_best(
         load_policy(run, checkpoint="best")
 
 
-def _interrupt_checkpoint_at(monkeypatch: pytest.MonkeyPatch, stop: int) -> None:
-    import vqbet_cli.train.loop as loop
-
-    real_save = loop.save_checkpoint
-
-    def save_then_stop(folder: Path, step: int, *args: Any, **kwargs: Any) -> Path:
-        path = real_save(folder, step, *args, **kwargs)
-        if step == stop:
-            monkeypatch.setattr(loop, "save_checkpoint", real_save)
-            raise KeyboardInterrupt
-        return path
-
-    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)
-
-
 def test_resume_gives_the_same_evals_and_best(
     tmp_path: Path, tiny_data: Path, tiny_config: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -252,7 +237,7 @@ def test_resume_gives_the_same_evals_and_best(
     train_policy(whole, whole_cfg)
     # Stopped right after the checkpoint at step 10, before its evaluation, then resumed.
     parts, parts_cfg = _copy_run(base, tmp_path, tiny_data, tiny_config, "parts", **EVAL)
-    _interrupt_checkpoint_at(monkeypatch, 10)
+    interrupt_after_checkpoint(monkeypatch, 10)
     with pytest.raises(KeyboardInterrupt):
         train_policy(parts, parts_cfg)
     assert [r["step"] for r in _evals(parts)] == [5]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.train.conftest import make_store
+from tests.train.conftest import interrupt_after_checkpoint, make_store
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.errors import ArtifactError, DataError
 from vqbet_cli.models.policy import load_policy
@@ -76,19 +76,9 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(
     run, cfg = _run(tmp_path, tiny_data, tiny_config, "parts")
     train_tokenizer(run, cfg)
     # Stop after the checkpoint at step 10, as an interruption would, then resume.
-    import vqbet_cli.train.loop as loop
-
-    real_save = loop.save_checkpoint
-
-    def save_then_stop(folder, step, *args, **kwargs):
-        real_save(folder, step, *args, **kwargs)
-        if step == 10:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)
+    interrupt_after_checkpoint(monkeypatch, 10)
     with pytest.raises(KeyboardInterrupt):
         train_policy(run, cfg)
-    monkeypatch.setattr(loop, "save_checkpoint", real_save)
     train_policy(run, cfg, resume=True)
     from vqbet_cli.artifacts import load_tensors
 
