@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from vqbet_cli.ablate.study import Study, prepare, run_study
 from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
@@ -58,7 +59,8 @@ def main() -> None:
     main_metric = summary["metrics"][0]
     order = sorted(summary["variants"], key=lambda v: -summary["variants"][v][main_metric]["mean"])
     summary["rank_by_" + main_metric] = order
-    write_outputs(study.folder, study.plan(), summary, arms, "python benchmarks/compare_methods.py")
+    command = " ".join(["python", "benchmarks/compare_methods.py", *sys.argv[1:]])
+    write_outputs(study.folder, study.plan(), summary, arms, command, "Methods compared with")
     header, rows = table_rows(summary)
     print(" | ".join(header))
     for row in rows:

@@ -89,6 +89,9 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(
         assert torch.equal(a[key], b[key]), key
     log = [json.loads(line)["step"] for line in (run / "policy/log.jsonl").read_text().splitlines()]
     assert log == [5, 10, 15, 20]
+    # Resumed once more with nothing left to do, it still reports the rate it trained at.
+    again = train_policy(run, cfg, resume=True)
+    assert again["training"]["steps"] == 20 and again["training"]["samples_per_s"] > 0
 
 
 def test_a_tokenizer_whose_hash_differs_from_the_runs_record_is_refused(

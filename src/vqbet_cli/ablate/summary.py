@@ -93,8 +93,10 @@ def write_outputs(
     summary: dict[str, Any],
     arms: list[dict[str, Any]],
     command: str = "",
+    title: str = "Ablation of",
 ) -> list[Path]:
-    """results.json, table.md and bars.png in `folder`; the paths written."""
+    """results.json, table.md (headed "`title` BASE") and bars.png in `folder`; the paths
+    written."""
     from vqbet_cli.evaluate.plots import write_interval_bars
 
     folder = Path(folder)
@@ -102,7 +104,7 @@ def write_outputs(
     atomic_write_text(folder / RESULTS_JSON, json.dumps(results, indent=2) + "\n")
     header, rows = table_rows(summary)
     lines = [
-        f"# Ablation of {plan['base']}",
+        f"# {title} {plan['base']}",
         "",
         f"{len(plan['seeds'])} training seed(s) ({', '.join(map(str, plan['seeds']))}) per "
         f"variant, {plan['steps']} policy training steps each, evaluated on the same "

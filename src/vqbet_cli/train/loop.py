@@ -182,4 +182,8 @@ def train_loop(
     seconds = elapsed + time.perf_counter() - session_start
     done = steps - start_step
     session = time.perf_counter() - session_start
-    return LoopResult(steps, seconds, done * sampler.batch_size / max(session, 1e-9), metrics)
+    if done > 0:
+        rate = done * sampler.batch_size / max(session, 1e-9)
+    else:  # resumed with nothing left to do: the rate the run trained at
+        rate = steps * sampler.batch_size / max(elapsed, 1e-9)
+    return LoopResult(steps, seconds, rate, metrics)
