@@ -8,7 +8,10 @@ import pytest
 
 from vqbet_cli.data.validate import validate_store
 
+# A generous watchdog: these tests check the loop and its records, and on a loaded machine
+# the first step (which builds the policy's inference graph) can exceed the default 0.5 s.
 SIM = ["deploy", "--robot", "sim:pusht", "--policy", "zoo:pusht", "--hz", "100", "--yes"]
+SIM += ["--watchdog", "10"]
 
 
 def test_deploy_in_sim_records_a_valid_store_and_reports(cli, tmp_path: Path) -> None:

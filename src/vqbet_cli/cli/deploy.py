@@ -30,7 +30,10 @@ def deploy(
     device: str = typer.Option("cpu", "--device", help="cpu, cuda or auto."),
     hz: float = typer.Option(10.0, "--hz", help="Control rate."),
     action_horizon: int = typer.Option(
-        1, "--action-horizon", help="1: closed loop; k > 1: execute k actions per prediction."
+        None,
+        "--action-horizon",
+        help="1: closed loop; k > 1: execute k actions per prediction (default: the"
+        " policy's; closed loop except for diffusion policies).",
     ),
     episodes: int = typer.Option(1, "--episodes", help="Episodes to run."),
     seed: int = typer.Option(100000, "--seed", help="Episode i is seed+i (sim: its reset)."),
@@ -75,7 +78,9 @@ def deploy(
     _set_threads(threads)
     root = resolve_policy_path(policy)
     overrides: dict[str, Any] = {}
-    if action_horizon != 1:
+    if action_horizon == 1:
+        overrides = {"chunk_mode": "average"}
+    elif action_horizon is not None:
         overrides = {"chunk_mode": "receding", "action_horizon": action_horizon}
     loaded = load_policy(root, device=device, sampling=default_sampling(root, **overrides))
     bot = make_robot(robot, robot_config)
