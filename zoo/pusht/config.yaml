@@ -28,7 +28,7 @@ policy:
   focal_gamma: 2.0
   autoregressive: false
   offset: true
-  head_hidden: 256
+  head_hidden: 128
 train:
   steps: 20000
   batch_size: 256
@@ -41,3 +41,28 @@ train:
   log_every: 50
   holdout_fraction: 0.0
   seed: 0
+  eval_every: 0
+  eval_episodes: 20
+  eval_seed: 200000
+method: vqbet
+bc:
+  obs_window: 5
+  chunk: 5
+  hidden: 256
+  layers: 3
+  dropout: 0.0
+bet:
+  obs_window: 5
+  chunk: 5
+  bins: 24
+  kmeans_iters: 100
+  kmeans_seed: 0
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  dropout: 0.1
+  head_hidden: 256
+  focal_gamma: 2.0
+  offset_weight: 10.0
+diffusion: {}
+data_fraction: 1.0

@@ -4,7 +4,7 @@
 # commands; `vqbet train --stage all` with the same config does both in one.)
 set -euo pipefail
 DEMOS=../shared/data/pusht/pusht_cchi_v7_replay.zarr
-RUN=${RUN:-runs/pusht-so}
+RUN=${RUN:-runs/pusht-h128}
 vqbet data import "$DEMOS" --format diffusion-policy --out runs/data/pusht.zarr
 vqbet train --stage vq --data runs/data/pusht.zarr --run "$RUN" --config zoo/pusht/train.yaml --device cpu
 vqbet train --stage gpt --run "$RUN" --config zoo/pusht/train.yaml --device cpu

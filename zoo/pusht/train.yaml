@@ -13,6 +13,9 @@ policy:
   n_head: 6
   n_embd: 120
   beta: 0.1
+  # Heads of 128 hidden units, not 256: act() then costs under 1.5x the GPT's forward
+  # pass at batch 1 on a CPU (docs/results.md), with no loss of closed-loop quality.
+  head_hidden: 128
 train:
   steps: 20000
   batch_size: 256

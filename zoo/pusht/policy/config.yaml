@@ -11,7 +11,7 @@ policy:
   focal_gamma: 2.0
   autoregressive: false
   offset: true
-  head_hidden: 256
+  head_hidden: 128
 obs_dim: 20
 env: pusht
 fps: null
@@ -27,3 +27,6 @@ train:
   log_every: 50
   holdout_fraction: 0.0
   seed: 0
+  eval_every: 0
+  eval_episodes: 20
+  eval_seed: 200000
