@@ -79,12 +79,14 @@ class Policy:
         for module in self.model.inference_modules():
             module.to(self.device, INFERENCE_DTYPE)
         self.info = info
+        # Unset chunk mode and horizon: the model's own (its receding horizon only where
+        # receding is its own mode; otherwise a receding policy executes whole chunks).
         mode, horizon = model.default_execution
         self.sampling = dataclasses.replace(sampling or SamplingConfig())
         if self.sampling.chunk_mode is None:
             self.sampling.chunk_mode = mode
-        if self.sampling.action_horizon is None:
-            self.sampling.action_horizon = horizon if self.sampling.chunk_mode == mode else None
+        if self.sampling.chunk_mode == "receding" and self.sampling.action_horizon is None:
+            self.sampling.action_horizon = horizon if mode == "receding" else model.chunk
         if self.sampling.mask_dead_codes:
             if not hasattr(self.model, "mask_dead_codes"):
                 raise UsageError(
@@ -214,7 +216,7 @@ class Policy:
         return (np.add.reduce(now, axis=1) / self._filled).astype(np.float32)
 
     def _act_receding(self) -> np.ndarray:
-        horizon = self.sampling.action_horizon or self.chunk
+        horizon = self.sampling.action_horizon
         if self._queue_left == 0:
             self._chunks[:, 0] = self._predict()
             self._queue_left = horizon

@@ -9,11 +9,12 @@ from torch import nn
 from vqbet_cli.config import PolicyConfig
 from vqbet_cli.models.gpt import GPT
 from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
+from vqbet_cli.models.interface import WindowChunkModel
 from vqbet_cli.models.normalize import Normalizer
 from vqbet_cli.models.tokenizer import ActionTokenizer
 
 
-class VQBeT(nn.Module):
+class VQBeT(WindowChunkModel):
     """The trainable part of the policy; the tokenizer is held frozen beside it."""
 
     def __init__(self, cfg: PolicyConfig, obs_dim: int, tokenizer: ActionTokenizer) -> None:
@@ -47,7 +48,7 @@ class VQBeT(nn.Module):
     def tokenizer(self) -> ActionTokenizer:
         return self.__dict__["tokenizer"]
 
-    # What `Policy` needs of any policy model (baselines provide the same).
+    # What `Policy` needs of any policy model beyond WindowChunkModel's defaults.
     @property
     def chunk(self) -> int:
         return self.tokenizer.cfg.chunk
@@ -57,18 +58,9 @@ class VQBeT(nn.Module):
         return self.tokenizer.action_dim
 
     @property
-    def obs_window(self) -> int:
-        return self.cfg.obs_window
-
-    @property
     def random_numbers(self) -> int:
         """Uniform numbers one prediction of one row consumes: one per code layer."""
         return self.tokenizer.cfg.layers
-
-    @property
-    def default_execution(self) -> tuple[str, int]:
-        """Closed loop: predict at every step, average the overlapping chunks."""
-        return "average", self.chunk
 
     def inference_modules(self) -> list[nn.Module]:
         """Modules outside this one that inference uses (moved with it by `Policy`)."""

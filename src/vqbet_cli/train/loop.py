@@ -96,8 +96,8 @@ def train_loop(
     from vqbet_cli.console import err
 
     start_step, elapsed = 0, 0.0
+    averaged = None if average is None else average.model
     if resume and (ckpt := latest_checkpoint(checkpoint_dir)) is not None:
-        averaged = None if average is None else average.model
         start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer, averaged)
         sampler.load_state(sampler_state)
         elapsed = float(extra.get("elapsed_s", 0.0))
@@ -127,7 +127,7 @@ def train_loop(
             sampler.state(),
             {"elapsed_s": elapsed + time.perf_counter() - session_start},
             keep=keep_checkpoints,
-            averaged=None if average is None else average.model,
+            averaged=averaged,
         )
 
     model.train()
