@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import torch
 from tests.train.test_stages import _train_all
 from vqbet_cli.config import BCConfig
 from vqbet_cli.errors import ArtifactError, UsageError
+from vqbet_cli.models.interface import WindowChunkModel
 from vqbet_cli.models.methods import get_method
 from vqbet_cli.models.policy import Policy, SamplingConfig, load_policy
 from vqbet_cli.models.tokenizer import combination_index
@@ -65,3 +67,38 @@ def test_masking_is_refused_without_recorded_usage_and_for_baselines(
     assert loaded.sampling.mask_dead_codes is False
     # VQ-BeT predicts at every step and averages overlapping chunks unless told otherwise.
     assert loaded.sampling.chunk_mode == "average"
+
+
+class _CountingModel(WindowChunkModel):
+    """Predicts chunks whose entry j of prediction c is 100 c + j, the same for every row."""
+
+    def __init__(self, chunk: int) -> None:
+        super().__init__()
+        self.cfg = SimpleNamespace(chunk=chunk, obs_window=2)
+        self.obs_dim, self.action_dim = 3, 1
+        self.register_buffer("calls", torch.zeros(()))
+
+    def predict(self, obs: torch.Tensor, temperature: float, uniforms: object = None) -> tuple:
+        entries = 100 * self.calls + torch.arange(self.chunk, dtype=obs.dtype)
+        self.calls += 1
+        chunks = entries.expand(obs.shape[0], self.chunk)[..., None]
+        return chunks, torch.zeros(obs.shape[0], 1, dtype=torch.long)
+
+
+@pytest.mark.parametrize("chunk", [1, 4])
+def test_closed_loop_action_is_the_mean_of_every_prediction_for_its_step(chunk: int) -> None:
+    policy = Policy(_CountingModel(chunk), {}, SamplingConfig(chunk_mode="average"))
+    policy.reset(2)
+    for step in range(10):
+        action = policy.act_batch(np.zeros((2, 3)))
+        # Prediction c (made at step c) planned 100 c + (step - c) for this step.
+        made = range(max(0, step - chunk + 1), step + 1)
+        expected = np.mean([100 * c + (step - c) for c in made])
+        np.testing.assert_array_equal(action, np.full((2, 1), expected, dtype=np.float32))
+
+
+def test_receding_horizon_executes_the_first_actions_of_each_chunk() -> None:
+    policy = Policy(_CountingModel(4), {}, SamplingConfig(chunk_mode="receding", action_horizon=3))
+    policy.reset(1)
+    actions = [float(policy.act(np.zeros(3))[0]) for _ in range(7)]
+    assert actions == [0, 1, 2, 100, 101, 102, 200]

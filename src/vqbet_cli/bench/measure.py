@@ -163,7 +163,9 @@ def _resident_kb() -> float:
 
 def _train_steps(model: torch.nn.Module, device: torch.device) -> float:
     """Samples/s of forward + backward + AdamW over random windows of the model's shapes."""
-    model = copy.deepcopy(model).to(device, torch.float32).train()
+    # The policy's copy is frozen for inference; its own parameters train again here (the
+    # modules inference uses beside it, such as VQ-BeT's tokenizer, stay frozen).
+    model = copy.deepcopy(model).to(device, torch.float32).train().requires_grad_(True)
     for module in getattr(model, "inference_modules", list)():
         module.to(device, torch.float32)
     generator = torch.Generator().manual_seed(0)

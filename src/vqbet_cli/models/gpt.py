@@ -77,10 +77,15 @@ class GPT(nn.Module):
             nn.init.zeros_(module.bias)
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        t = tokens.shape[1]
+        return self.from_embedding(self.embed(tokens))
+
+    def from_embedding(self, embedded: torch.Tensor) -> torch.Tensor:
+        """The network after its input projection: embedded tokens (B, T, n_embd) ->
+        features (B, T, n_embd). (A sampling graph folds the normalisation into `embed`.)"""
+        t = embedded.shape[1]
         if t > self.block_size:
             raise ValueError(f"{t} tokens exceed the block size {self.block_size}")
-        x = self.drop(self.embed(tokens) + self.pos[:, :t])
+        x = self.drop(embedded + self.pos[:, :t])
         for block in self.blocks:
             x = block(x)
         return self.ln_f(x)

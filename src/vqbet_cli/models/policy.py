@@ -50,6 +50,8 @@ class SamplingConfig:
 # so batched and one-at-a-time evaluation give the same actions.
 INFERENCE_DTYPE = torch.float64
 
+UNIFORM_BLOCK = 256  # predictions' worth of uniforms drawn at once per row
+
 
 class Policy:
     """A trained policy (VQ-BeT or a baseline) for one or many environments at once.
@@ -76,8 +78,11 @@ class Policy:
         self._on_cpu = self.device.type == "cpu"
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
         self.model = copy.deepcopy(model).eval().to(self.device, INFERENCE_DTYPE)
+        # Nothing here is trained: without gradients the traced graph needs no inference-mode
+        # context per step (the eager path still enters one).
+        self.model.requires_grad_(False)
         for module in self.model.inference_modules():
-            module.to(self.device, INFERENCE_DTYPE)
+            module.to(self.device, INFERENCE_DTYPE).requires_grad_(False)
         self.info = info
         # Unset chunk mode and horizon: the model's own (its receding horizon only where
         # receding is its own mode; otherwise a receding policy executes whole chunks).
@@ -121,15 +126,20 @@ class Policy:
             raise UsageError(f"reset got {len(keys)} keys for {batch_size} rows")
         self.batch_size = batch_size
         self._rngs = [np.random.default_rng([self.sampling.seed, key]) for key in keys]
+        # Uniforms are drawn from each row's generator UNIFORM_BLOCK predictions at a time:
+        # the same stream as one draw per prediction, at a fraction of the per-step cost.
+        self._uniforms = np.zeros((0, batch_size, self.n_random))
+        self._uniform_rows: list[torch.Tensor] = []
+        self._uniform_row = 0
         # The per-step bookkeeping lives in numpy: at batch 1 a torch op costs several
         # microseconds of dispatch, a numpy one about one. Buffers are preallocated:
-        # history (B, h, O), the ring of recent chunks (B, n, n, A).
+        # history (B, h, O); for closed loop, the running sums (B, n, A) of the predictions
+        # made so far for each of the next n steps; for open loop, the chunk being executed.
         self._history = np.zeros((batch_size, self.obs_window, self.obs_dim), dtype=np.float64)
-        self._chunks = np.zeros(
-            (batch_size, self.chunk, self.chunk, self.action_dim), dtype=np.float64
-        )
-        self._filled = 0  # chunks in the ring so far (the same for every row)
-        self._diagonal = np.arange(self.chunk)
+        self._history_tensor = self._to_device(torch.from_numpy(self._history))
+        self._sums = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
+        self._filled = 0  # predictions summed into the current step (the same for every row)
+        self._queue = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
         self._queue_left = 0
         self._step = 0
 
@@ -137,32 +147,48 @@ class Policy:
         """Continue with only these rows (in this order): finished episodes drop out."""
         index = np.asarray(rows, dtype=np.int64)
         self._history = self._history[index]
-        self._chunks = self._chunks[index]
+        self._history_tensor = self._to_device(torch.from_numpy(self._history))
+        self._sums = self._sums[index]
+        self._queue = self._queue[index]
         self._rngs = [self._rngs[int(i)] for i in index]
+        self._uniforms = self._uniforms[:, index]
+        self._uniform_rows = [self._to_device(row) for row in torch.from_numpy(self._uniforms)]
         if self.last_codes is not None:
             self.last_codes = self.last_codes[index]
         self.batch_size = len(self._rngs)
 
     def _predict(self) -> np.ndarray:
         """Chunks (B, n, A) in environment units for the current history."""
-        uniforms = None
-        if self.n_random:
-            # Drawn even at temperature 0, so each row's stream advances the same way always.
-            if len(self._rngs) == 1:
-                draws = self._rngs[0].random(self.n_random)[None]
-            else:
-                draws = np.stack([rng.random(self.n_random) for rng in self._rngs])
-            uniforms = self._to_device(torch.from_numpy(draws))
-        history = self._to_device(torch.from_numpy(self._history))
+        uniforms = self._next_uniforms() if self.n_random else None
+        # On the CPU the tensor shares the history buffer's memory; elsewhere it is a copy.
+        history = self._history_tensor
+        if not self._on_cpu:
+            history = history.copy_(torch.from_numpy(self._history))
         graph = self._graph() if uniforms is not None and self.sampling.temperature > 0 else None
         if graph is not None:
             chunks, codes = graph(history, uniforms, self._temperature)
         else:
-            chunks, codes = self.model.predict(
-                history, self.sampling.temperature, uniforms=uniforms
+            with torch.inference_mode():
+                chunks, codes = self.model.predict(
+                    history, self.sampling.temperature, uniforms=uniforms
+                )
+        self.last_codes = self._to_numpy(codes)
+        return self._to_numpy(chunks)
+
+    def _next_uniforms(self) -> torch.Tensor:
+        """(B, n_random) uniforms for one prediction, drawn even at temperature 0 so each
+        row's stream advances the same way always."""
+        if self._uniform_row == len(self._uniforms):
+            self._uniforms = np.stack(
+                [rng.random((UNIFORM_BLOCK, self.n_random)) for rng in self._rngs], axis=1
             )
-        self.last_codes = codes.cpu().numpy()
-        return chunks.cpu().numpy()
+            self._uniform_rows = [self._to_device(r) for r in torch.from_numpy(self._uniforms)]
+            self._uniform_row = 0
+        self._uniform_row += 1
+        return self._uniform_rows[self._uniform_row - 1]
+
+    def _to_numpy(self, tensor: torch.Tensor) -> np.ndarray:
+        return tensor.numpy() if self._on_cpu else tensor.cpu().numpy()
 
     def _to_device(self, tensor: torch.Tensor) -> torch.Tensor:
         # On the CPU even a no-op `.to()` costs microseconds per step.
@@ -189,7 +215,6 @@ class Policy:
                     self._traced = False
         return self._traced or None
 
-    @torch.inference_mode()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions (B, A) for one observation of each environment (B, O)."""
         # Through float32 first: the observations the policy was trained on were float32.
@@ -206,21 +231,21 @@ class Policy:
         self._step += 1
         if self.chunk == 1:
             return chunks[:, 0].astype(np.float32)
-        # Row k of the ring holds the chunk predicted k steps ago; its entry k is for now.
-        self._chunks[:, 1:] = self._chunks[:, :-1]
-        self._chunks[:, 0] = chunks
+        # Closed loop: this step's action is the mean of every prediction made for it.
+        sums = self._sums
+        sums += chunks
         self._filled = min(self._filled + 1, self.chunk)
-        k = self._diagonal[: self._filled]
-        now = self._chunks[:, k, k]  # (B, filled, A): each past chunk's action for this step
-        # The sum over the axis then one division: what mean() computes, without its overhead.
-        return (np.add.reduce(now, axis=1) / self._filled).astype(np.float32)
+        action = (sums[:, 0] / self._filled).astype(np.float32)
+        sums[:, :-1] = sums[:, 1:]
+        sums[:, -1] = 0.0
+        return action
 
     def _act_receding(self) -> np.ndarray:
         horizon = self.sampling.action_horizon
         if self._queue_left == 0:
-            self._chunks[:, 0] = self._predict()
+            self._queue[:] = self._predict()
             self._queue_left = horizon
-        action = self._chunks[:, 0, horizon - self._queue_left]
+        action = self._queue[:, horizon - self._queue_left]
         self._queue_left -= 1
         self._step += 1
         return action.astype(np.float32)

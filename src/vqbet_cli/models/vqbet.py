@@ -11,6 +11,7 @@ from vqbet_cli.models.gpt import GPT
 from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
 from vqbet_cli.models.interface import WindowChunkModel
 from vqbet_cli.models.normalize import Normalizer
+from vqbet_cli.models.sampling_graph import sampling_module
 from vqbet_cli.models.tokenizer import ActionTokenizer
 
 
@@ -140,35 +141,4 @@ class VQBeT(WindowChunkModel):
     def sampling_graph(self) -> nn.Module:
         """`predict` with uniforms as one module `(obs, uniforms, temperature) -> (chunks,
         codes)` whose control flow does not depend on the data, so `Policy` can trace it."""
-        return _SampledPredict(self)
-
-
-class _SampledPredict(nn.Module):
-    def __init__(self, model: VQBeT) -> None:
-        super().__init__()
-        self.model = model
-        # The tokenizer is not a submodule of the model; here it must be one to be traced.
-        self.tokenizer = model.tokenizer
-        # There are only K^L code combinations: their decoded chunks are computed once, and
-        # a prediction looks its one up instead of running the decoder.
-        k, layers = model.tokenizer.cfg.codebook_size, model.tokenizer.cfg.layers
-        device = model.obs_normalizer.mean.device
-        grids = torch.meshgrid(*[torch.arange(k, device=device)] * layers, indexing="ij")
-        combos = torch.stack([g.reshape(-1) for g in grids], dim=1)
-        with torch.no_grad():
-            table = model.tokenizer.decode(combos)
-        self.register_buffer("decoded", table)
-        self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1, device=device))
-        allowed = model.allowed_codes
-        self.register_buffer("allowed", None if allowed is None else allowed.to(device))
-
-    def forward(
-        self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        model = self.model
-        feats = model.features(obs)[:, -1]
-        codes = model.code_heads.sample(feats, temperature, uniforms=uniforms, allowed=self.allowed)
-        flat = self.decoded[(codes * self.place).sum(-1)]
-        if model.offset_head is not None:
-            flat = flat + model.offset_head(feats, codes)
-        return self.tokenizer.to_actions(flat), codes
+        return sampling_module(self)
