@@ -12,10 +12,10 @@ from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
 
 
-def _model(offset: bool = True, autoregressive: bool = False) -> VQBeT:
+def _model(offset: bool = True, autoregressive: bool = False, layers: int = 2) -> VQBeT:
     torch.manual_seed(0)
     tok = ActionTokenizer(
-        TokenizerConfig(chunk=3, layers=2, codebook_size=4, latent_dim=8, hidden_dim=16), 2
+        TokenizerConfig(chunk=3, layers=layers, codebook_size=4, latent_dim=8, hidden_dim=16), 2
     )
     cfg = PolicyConfig(
         obs_window=3,
@@ -37,17 +37,17 @@ def _model(offset: bool = True, autoregressive: bool = False) -> VQBeT:
     return model
 
 
-def _inputs(rows: int = 256) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _inputs(rows: int = 256, layers: int = 2) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     gen = torch.Generator().manual_seed(1)
     obs = torch.randn(rows, 3, 5, generator=gen, dtype=torch.float64) * 3
-    uniforms = torch.rand(rows, 2, generator=gen, dtype=torch.float64)
+    uniforms = torch.rand(rows, layers, generator=gen, dtype=torch.float64)
     return obs, uniforms, torch.tensor(1.5, dtype=torch.float64)
 
 
-@pytest.mark.parametrize("offset", [True, False])
-def test_fused_sampling_equals_the_model(offset: bool) -> None:
-    model = _model(offset)
-    obs, uniforms, temperature = _inputs()
+@pytest.mark.parametrize(("offset", "layers"), [(True, 2), (False, 2), (True, 1)])
+def test_fused_sampling_equals_the_model(offset: bool, layers: int) -> None:
+    model = _model(offset, layers=layers)
+    obs, uniforms, temperature = _inputs(layers=layers)
     expected_chunks, expected_codes = model.predict(obs, 1.5, uniforms=uniforms)
     with torch.no_grad():
         fused = sampling_module(model)
@@ -58,7 +58,7 @@ def test_fused_sampling_equals_the_model(offset: bool) -> None:
             torch.testing.assert_close(chunks, expected_chunks, rtol=1e-12, atol=1e-12)
     assert isinstance(fused, FusedSampling)
     # The draws are not all alike: the comparison covers several code combinations.
-    assert len(torch.unique(expected_codes, dim=0)) > 4
+    assert len(torch.unique(expected_codes, dim=0)) > 2
 
 
 def test_autoregressive_and_masked_models_take_the_general_path() -> None:
