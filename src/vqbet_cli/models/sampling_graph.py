@@ -11,8 +11,7 @@ to float64 rounding, tested):
   layers are one matrix, their second layers one batched product, all layers' codes are
   drawn by one set of ops, the observation normalisation is folded into the GPT's input
   projection and the action un-normalisation into the decoded table and the offset head's
-  last layer. At batch 1 a prediction is then a few dozen small ops
-  after the GPT instead of about twice that (`benchmarks/inference_parts.py`).
+  last layer. At batch 1 on zoo:pusht that made the graph 4-6% faster (docs/results.md).
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ if TYPE_CHECKING:
 
 
 def sampling_module(model: VQBeT) -> nn.Module:
-    """The fastest module that computes `model`'s sampling exactly for its configuration."""
+    """The fastest module that computes `model`'s sampling for its configuration."""
     if model.code_heads.autoregressive or model.allowed_codes is not None:
         return GeneralSampling(model)
     return FusedSampling(model)
@@ -41,6 +40,8 @@ def _all_combinations(codebook_size: int, layers: int, device: torch.device) -> 
 
 
 class GeneralSampling(nn.Module):
+    """The model's own heads and sampling, with the decoder replaced by a table lookup."""
+
     def __init__(self, model: VQBeT) -> None:
         super().__init__()
         self.model = model
