@@ -5,29 +5,16 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vqbet_cli.config import PolicyConfig, TokenizerConfig
+from tests.models.tiny import tiny_vqbet
 from vqbet_cli.models.compiled import compile_for_inference
 from vqbet_cli.models.sampling_graph import FusedSampling, GeneralSampling, sampling_module
-from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
 
 
 def _model(offset: bool = True, autoregressive: bool = False, layers: int = 2) -> VQBeT:
-    torch.manual_seed(0)
-    tok = ActionTokenizer(
-        TokenizerConfig(chunk=3, layers=layers, codebook_size=4, latent_dim=8, hidden_dim=16), 2
-    )
-    cfg = PolicyConfig(
-        obs_window=3,
-        n_layer=1,
-        n_head=2,
-        n_embd=16,
-        head_hidden=16,
-        dropout=0.0,
-        offset=offset,
-        autoregressive=autoregressive,
-    )
-    model = VQBeT(cfg, 5, tok).double().eval()
+    model = tiny_vqbet(chunk=3, layers=layers, offset=offset, autoregressive=autoregressive)
+    tok = model.tokenizer
+    model.double().eval()
     tok.double().eval()
     # Non-trivial normalisers, so the folded (un)normalisation is exercised.
     model.obs_normalizer.mean.copy_(torch.linspace(-3, 3, 5))

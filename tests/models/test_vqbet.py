@@ -3,28 +3,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vqbet_cli.config import PolicyConfig, TokenizerConfig
+from tests.models.tiny import tiny_vqbet
+from vqbet_cli.config import PolicyConfig
 from vqbet_cli.errors import UsageError
-from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
 
 
 def _model(offset_codes: str, autoregressive: bool = False) -> VQBeT:
-    torch.manual_seed(0)
-    tok = ActionTokenizer(
-        TokenizerConfig(chunk=2, layers=2, codebook_size=4, latent_dim=8, hidden_dim=16), 2
-    )
-    cfg = PolicyConfig(
-        obs_window=3,
-        n_layer=1,
-        n_head=2,
-        n_embd=16,
-        head_hidden=16,
-        dropout=0.0,
-        offset_codes=offset_codes,
-        autoregressive=autoregressive,
-    )
-    return VQBeT(cfg, 5, tok)
+    return tiny_vqbet(offset_codes=offset_codes, autoregressive=autoregressive)
 
 
 def _batch() -> tuple[torch.Tensor, torch.Tensor]:
