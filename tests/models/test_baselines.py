@@ -162,3 +162,13 @@ def test_a_missing_diffusion_module_is_a_clear_refusal(monkeypatch: pytest.Monke
     assert not method.needs_tokenizer and method.section == "diffusion"
     with pytest.raises(NotAvailableError, match="--method diffusion-t: the diffusion policy"):
         method.config(RunConfig())
+
+
+def test_kmeans_takes_repeated_points() -> None:
+    # Repeated rows (a robot at rest repeats its chunk) round some distances below zero.
+    rng = np.random.default_rng(1)
+    points = np.repeat(rng.normal(0, 1, (50, 10)) * rng.uniform(0.1, 10), 5, axis=0)
+    centres = kmeans(points, 24, 100, seed=0)
+    assert centres.shape == (24, 10) and np.isfinite(centres).all()
+    # No two bins coincide.
+    assert len(np.unique(centres, axis=0)) == 24

@@ -22,7 +22,10 @@ from vqbet_cli.models.normalize import Normalizer
 
 def _sq_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Squared distances (N, k) between rows of points (N, D) and centres (k, D)."""
-    return (points**2).sum(1)[:, None] - 2.0 * points @ centres.T + (centres**2).sum(1)[None, :]
+    expanded = (points**2).sum(1)[:, None] - 2.0 * points @ centres.T + (centres**2).sum(1)
+    # The expansion rounds a point's distance to itself (repeated chunks are common: a robot
+    # at rest) to about -1e-14 as often as to +1e-14; k-means++ needs weights >= 0.
+    return np.maximum(expanded, 0.0)
 
 
 def kmeans(points: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
