@@ -128,9 +128,7 @@ class Policy:
         self._rngs = [np.random.default_rng([self.sampling.seed, key]) for key in keys]
         # Uniforms are drawn from each row's generator UNIFORM_BLOCK predictions at a time:
         # the same stream as one draw per prediction, at a fraction of the per-step cost.
-        self._uniforms = np.zeros((0, batch_size, self.n_random))
-        self._uniform_rows: list[torch.Tensor] = []
-        self._uniform_row = 0
+        self._use_uniforms(np.zeros((0, batch_size, self.n_random)))
         # The per-step bookkeeping lives in numpy: at batch 1 a torch op costs several
         # microseconds of dispatch, a numpy one about one. Buffers are preallocated:
         # history (B, h, O); for closed loop, the running sums (B, n, A) of the predictions
@@ -151,8 +149,7 @@ class Policy:
         self._sums = self._sums[index]
         self._queue = self._queue[index]
         self._rngs = [self._rngs[int(i)] for i in index]
-        self._uniforms = self._uniforms[:, index]
-        self._uniform_rows = [self._to_device(row) for row in torch.from_numpy(self._uniforms)]
+        self._use_uniforms(self._uniforms[:, index], self._uniform_row)
         if self.last_codes is not None:
             self.last_codes = self.last_codes[index]
         self.batch_size = len(self._rngs)
@@ -179,13 +176,17 @@ class Policy:
         """(B, n_random) uniforms for one prediction, drawn even at temperature 0 so each
         row's stream advances the same way always."""
         if self._uniform_row == len(self._uniforms):
-            self._uniforms = np.stack(
-                [rng.random((UNIFORM_BLOCK, self.n_random)) for rng in self._rngs], axis=1
-            )
-            self._uniform_rows = [self._to_device(r) for r in torch.from_numpy(self._uniforms)]
-            self._uniform_row = 0
+            block = [rng.random((UNIFORM_BLOCK, self.n_random)) for rng in self._rngs]
+            self._use_uniforms(np.stack(block, axis=1))
         self._uniform_row += 1
         return self._uniform_rows[self._uniform_row - 1]
+
+    def _use_uniforms(self, block: np.ndarray, next_row: int = 0) -> None:
+        """Serve uniforms from `block` (predictions, B, n_random) on, from row `next_row`;
+        each prediction's (B, n_random) tensor is made once here, not per step."""
+        self._uniforms = block
+        self._uniform_rows = [self._to_device(row) for row in torch.from_numpy(block)]
+        self._uniform_row = next_row
 
     def _to_numpy(self, tensor: torch.Tensor) -> np.ndarray:
         return tensor.numpy() if self._on_cpu else tensor.cpu().numpy()
