@@ -1,10 +1,11 @@
 """Which Kitchen tasks a policy completes, and in which position of its episodes.
 
     python benchmarks/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20] [--seed 200000]
+        [--checkpoint STEP]
 
-Runs the episodes one at a time (each with `Policy.reset(1)`, so sampling stream 0) and
-prints one JSON object: completions per task, and per position k (1st, 2nd, ... task done)
-how often each task came k-th.
+Runs the episodes one at a time, episode seed s with the policy's sampling stream s (as
+`vqbet eval` keys its rows), and prints one JSON object: completions per task, and per
+position k (1st, 2nd, ... task done) how often each task came k-th.
 """
 
 from __future__ import annotations
@@ -23,14 +24,15 @@ def main() -> None:
     parser.add_argument("--policy", default="runs/kitchen")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=200000)
+    parser.add_argument("--checkpoint", type=int, default=None, help="a run's training step")
     args = parser.parse_args()
-    policy = load_policy(args.policy)
+    policy = load_policy(args.policy, checkpoint=args.checkpoint)
     env = make_env("kitchen")
     per_task: collections.Counter[str] = collections.Counter()
     by_position: dict[int, collections.Counter[str]] = collections.defaultdict(collections.Counter)
     for seed in range(args.seed, args.seed + args.episodes):
         obs, info = env.reset(seed=seed)
-        policy.reset(1)
+        policy.reset(1, keys=[seed])
         while True:
             obs, _, terminated, truncated, info = env.step(policy.act(obs))
             if terminated or truncated:
