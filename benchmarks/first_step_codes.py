@@ -39,7 +39,7 @@ def main() -> None:
     if not hasattr(model, "tokenizer"):
         raise SystemExit(f"{args.policy}: not a VQ-BeT policy (no action codes)")
     demos = load_demonstrations(args.data)
-    starts = np.concatenate([[0], demos.episode_ends[:-1]]).astype(np.int64)
+    starts = demos.episode_starts
     first = np.stack([np.arange(len(starts)), np.zeros(len(starts), dtype=np.int64)], axis=1)
     chunks = torch.from_numpy(demos.actions[chunk_indices(demos.episode_ends, first, model.chunk)])
     with torch.no_grad():

@@ -29,6 +29,11 @@ class Demonstrations:
         return len(self.episode_ends)
 
     @property
+    def episode_starts(self) -> np.ndarray:
+        """Global index (E,) of each episode's first step."""
+        return np.concatenate([[0], self.episode_ends[:-1]]).astype(np.int64)
+
+    @property
     def obs_dim(self) -> int:
         return int(self.obs.shape[1])
 

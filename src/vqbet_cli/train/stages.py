@@ -210,8 +210,7 @@ def ensure_code_usage(model: torch.nn.Module, root: Path) -> None:
 def _episode_rows(demos: Demonstrations, episodes: np.ndarray) -> np.ndarray:
     """Global step indices of the chosen episodes (the normalisers see training data only)."""
     windows = step_windows(demos.episode_ends, episodes)
-    starts = np.concatenate([[0], demos.episode_ends[:-1]])
-    return starts[windows[:, 0]] + windows[:, 1]
+    return demos.episode_starts[windows[:, 0]] + windows[:, 1]
 
 
 def _fit_normalizer(values: np.ndarray) -> dict[str, torch.Tensor]:
