@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vqbet_cli.data.store import FORMAT_NAME, EpisodeStore, iter_episodes
+from vqbet_cli.data.store import FORMAT_NAME, EpisodeStore, episode_starts, iter_episodes
 from vqbet_cli.errors import DataError
 
 
@@ -46,6 +46,15 @@ def test_round_trip_keeps_every_value_and_attribute(tmp_path: Path) -> None:
             np.testing.assert_array_equal(got[key], expected[key])
     assert store.meta("mode").tolist() == [0, 1, 0]
     assert [e["obs"].shape[0] for e in iter_episodes(store)] == [5, 7, 3]
+
+
+def test_episode_starts_are_the_previous_ends(tmp_path: Path) -> None:
+    assert episode_starts(np.array([5, 12, 15])).tolist() == [0, 5, 12]
+    assert episode_starts(np.array([4])).tolist() == [0]
+    _make(tmp_path / "s.zarr", [5, 7, 3])
+    store = EpisodeStore.open(tmp_path / "s.zarr")
+    assert store.episode_starts.tolist() == [0, 5, 12]
+    assert store.episode_starts.dtype == np.int64
 
 
 def test_iter_episodes_matches_episode_reads_across_block_boundaries(tmp_path: Path) -> None:

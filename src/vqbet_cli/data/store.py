@@ -139,6 +139,11 @@ def read_array(arr: Any, sel: slice | None = None) -> np.ndarray:
         raise
 
 
+def episode_starts(episode_ends: np.ndarray) -> np.ndarray:
+    """Global index (E,) of each episode's first step, from the exclusive ends (E,)."""
+    return np.concatenate([[0], np.asarray(episode_ends)[:-1]]).astype(np.int64)
+
+
 class EpisodeStore:
     """An episode store on disk. Open with `EpisodeStore.open`, make with `EpisodeStore.create`."""
 
@@ -241,7 +246,7 @@ class EpisodeStore:
 
     @property
     def episode_starts(self) -> np.ndarray:
-        return np.concatenate([[0], self._ends[:-1]]).astype(np.int64)
+        return episode_starts(self._ends)
 
     @property
     def lengths(self) -> np.ndarray:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.data.store import EpisodeStore, episode_starts
 from vqbet_cli.data.windows import window_step_indices
 from vqbet_cli.errors import DataError
 
@@ -31,7 +31,7 @@ class Demonstrations:
     @property
     def episode_starts(self) -> np.ndarray:
         """Global index (E,) of each episode's first step."""
-        return np.concatenate([[0], self.episode_ends[:-1]]).astype(np.int64)
+        return episode_starts(self.episode_ends)
 
     @property
     def obs_dim(self) -> int:
