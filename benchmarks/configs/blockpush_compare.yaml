@@ -50,6 +50,7 @@ bc:
   chunk: 1
   hidden: 256
   layers: 3
+  dropout: 0.0
 bet:
   obs_window: 3
   chunk: 1

@@ -136,9 +136,11 @@ class BCConfig:
 
     obs_window: int = 5  # h
     chunk: int = 5  # action chunk length n
-    hidden: int = 256
+    # 512 units with dropout 0.1: on PushT's human demos this doubled the final coverage of
+    # 256 units without dropout (0.54 against 0.26 on 50 selection seeds; docs/results.md).
+    hidden: int = 512
     layers: int = 3  # hidden layers
-    dropout: float = 0.0
+    dropout: float = 0.1
 
     def validate(self) -> None:
         _positive(self, "obs_window", "chunk", "hidden", "layers")
