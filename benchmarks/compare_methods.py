@@ -3,11 +3,17 @@ the same episodes, and rank them by the environment's main metric.
 
     python benchmarks/compare_methods.py --run runs/bp-n003 \
         [--methods bc,bet,diffusion-c,diffusion-t] [--seeds 1] [--steps N] [--episodes 100]
+        [--only diffusion-t] [--adopt runs/pusht-diffusion-t]
 
 The base run's own method (VQ-BeT) is the reference; each other method reads its section
 (`bc:`, `bet:`, `diffusion:`) of the base's config, so set those to the task's shapes. The
 study lives in `<run>/comparisons/<id>/` (table.md, bars.png, results.json, one run per
 arm) and resumes where it stopped when run again, as `vqbet ablate` does.
+
+A study can be split: `--only M1,M2` trains and evaluates only those methods' arms (the
+table is written once every arm has a result), and `--adopt RUN` takes a run trained with
+`vqbet train` elsewhere as the arm it matches, refused unless it was trained exactly as that
+arm would be (method, its config section, budget, seed, data).
 """
 
 from __future__ import annotations
@@ -16,9 +22,11 @@ import argparse
 import json
 import sys
 
+from vqbet_cli.ablate.adopt import adopt_runs
 from vqbet_cli.ablate.study import Study, prepare, run_study
 from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
 from vqbet_cli.ablate.variants import method_variants
+from vqbet_cli.errors import UsageError, VqbetError
 from vqbet_cli.train.runs import load_run_config
 
 
@@ -31,8 +39,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--eval-seed", type=int, default=100000)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--only", default=None, help="comma-separated methods to run now")
+    parser.add_argument("--adopt", action="append", default=[], metavar="RUN")
     args = parser.parse_args()
+    try:
+        compare(args)
+    except VqbetError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(error.exit_code)
 
+
+def compare(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     base = Path(args.run)
@@ -51,10 +68,27 @@ def main() -> None:
         eval_seed=args.eval_seed,
         device=args.device,
     )
+    only = None
+    if args.only is not None:
+        only = {m for m in args.only.split(",") if m}
+        unknown = only - {v.name for v in variants}
+        if unknown:
+            names = ", ".join(sorted(unknown))
+            raise UsageError(f"--only names methods outside --methods: {names}")
+    study.adopted = adopt_runs(study, [Path(r) for r in args.adopt])
     prepare(study, force=False)
     arms = run_study(
-        study, lambda i, n, v, s, doing: print(f"arm {i}/{n}: {v.label}, seed {s}: {doing}")
+        study,
+        lambda i, n, v, s, doing: print(f"arm {i}/{n}: {v.label}, seed {s}: {doing}"),
+        only=only,
     )
+    missing = len(study.arms()) - len(arms)
+    if missing:
+        print(
+            f"{len(arms)} of {len(study.arms())} arms have results; the table is written "
+            "once the other arms have theirs"
+        )
+        return
     summary = aggregate(arms, [v.name for v in variants])
     main_metric = summary["metrics"][0]
     order = sorted(summary["variants"], key=lambda v: -summary["variants"][v][main_metric]["mean"])

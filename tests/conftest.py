@@ -114,3 +114,32 @@ def tiny_config(tmp_path: Path) -> Path:
     path = tmp_path / "tiny.yaml"
     path.write_text(TINY_CONFIG)
     return path
+
+
+# A base run for the ablation and comparison tests.
+def _blockpush_tiny() -> str:
+    """TINY_CONFIG at BlockPush's shapes (chunk 1), shorter, and with no holdout."""
+    import yaml
+
+    cfg = yaml.safe_load(TINY_CONFIG)
+    cfg["tokenizer"].update(chunk=1, holdout_fraction=0.0)
+    cfg["policy"].update(obs_window=2)
+    cfg["train"].update(steps=12, checkpoint_every=6, log_every=6)
+    return yaml.safe_dump(cfg)
+
+
+@pytest.fixture
+def base_run(cli, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A tiny VQ-BeT run on 6 BlockPush demos, trained in `tmp_path`: the base of ablation
+    and comparison tests."""
+    from vqbet_cli.data.collect import collect_episodes
+
+    monkeypatch.chdir(tmp_path)
+    collect_episodes("blockpush", tmp_path / "demos.zarr", 6, seed=0)
+    (tmp_path / "tiny.yaml").write_text(_blockpush_tiny())
+    run = Path("runs") / "base"
+    result = cli(
+        "train", "--data", "demos.zarr", "--run", run, "--config", "tiny.yaml", "--device", "cpu"
+    )
+    assert result.code == 0, result.stderr
+    return run

@@ -15,7 +15,7 @@ import dataclasses
 import json
 import shutil
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,8 @@ class Study:
     episodes: int
     eval_seed: int
     device: str = "cpu"
+    # Runs trained elsewhere that stand in for arms, by arm folder name (ablate/adopt.py).
+    adopted: dict[str, Path] = field(default_factory=dict)
 
     def plan(self) -> dict[str, Any]:
         return {
@@ -95,8 +97,17 @@ def prepare(study: Study, force: bool) -> None:
 Announce = Callable[[int, int, Variant, int, str], None]
 
 
-def run_study(study: Study, announce: Announce | None = None) -> list[dict[str, Any]]:
-    """Every arm's result, training and evaluating the arms that have none yet."""
+def run_study(
+    study: Study, announce: Announce | None = None, only: set[str] | None = None
+) -> list[dict[str, Any]]:
+    """Every arm's result, training and evaluating the arms that have none yet.
+
+    `only`: train and evaluate only the arms of these variants (and the base's, where a
+    variant that only samples differently needs it); the others are returned only if they
+    already have a result. Splits a study across machines or sittings: copy the `arms/`
+    folders together and run it once more."""
+    if only is not None and any(v.name in only and not v.trains for v in study.variants):
+        only = only | {BASE}
     results = []
     arms = study.arms()
     for index, (variant, seed) in enumerate(arms):
@@ -104,11 +115,15 @@ def run_study(study: Study, announce: Announce | None = None) -> list[dict[str, 
         if result_path.exists():
             results.append(json.loads(result_path.read_text()))
             continue
+        if only is not None and variant.name not in only:
+            continue
         source, trained = _trained_arm(study, variant, seed, announce, index, len(arms))
         if announce:
             announce(index + 1, len(arms), variant, seed, "evaluating")
         result = _evaluate_arm(study, variant, seed, source)
         result["trained_here"] = trained
+        if str(source) == str(study.adopted.get(study.arm_dir(variant, seed).name)):
+            result["adopted"] = True
         result_path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
         results.append(result)
@@ -133,6 +148,8 @@ def _trained_arm(
         return Path(json.loads((base_arm / RESULT).read_text())["source"]), False
     if variant.name == BASE and study.base_is_reusable(seed):
         return study.base, False
+    if (adopted := study.adopted.get(study.arm_dir(variant, seed).name)) is not None:
+        return adopted, False
     run = study.arm_dir(variant, seed)
     cfg = seeded_config(variant.change(study.base_cfg), seed, study.steps)
     cfg.validate()
