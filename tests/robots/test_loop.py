@@ -16,10 +16,10 @@ from vqbet_cli.robots.loop import (
     DeployInterrupted,
     LoopConfig,
     run_deployment,
-    sigterm_as_interrupt,
 )
 from vqbet_cli.robots.recording import STOP_REASONS, DeployRecording
 from vqbet_cli.robots.safety import SafetyLimits
+from vqbet_cli.signals import sigterm_as_interrupt
 
 
 class LoggedRecording(DeployRecording):

@@ -98,4 +98,8 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def main() -> None:
-    sys.exit(run(sys.argv[1:]))
+    from vqbet_cli.signals import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():
+        code = run(sys.argv[1:])
+    sys.exit(code)

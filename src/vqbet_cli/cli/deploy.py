@@ -61,7 +61,8 @@ def deploy(
     from vqbet_cli.models.policy import default_sampling, load_policy, resolve_policy_path
     from vqbet_cli.robots.drivers import is_simulated, make_robot
     from vqbet_cli.robots.interface import check_policy_fits
-    from vqbet_cli.robots.loop import LoopConfig, run_deployment, sigterm_as_interrupt
+    from vqbet_cli.robots.loop import LoopConfig, run_deployment
+    from vqbet_cli.signals import sigterm_as_interrupt
 
     cfg = LoopConfig(
         hz=hz,

@@ -7,16 +7,14 @@ the period) is a deadline miss, handled by `on_miss`:
 - `skip`: nothing is sent this tick;
 - `stop`: the late action is sent, but `max_misses` misses in a row stop the robot.
 A watchdog stops the robot if the loop goes silent (a stalled policy or driver) for longer
-than `watchdog_s`. Ctrl-C (and SIGTERM, see `sigterm_as_interrupt`) stops the robot first,
+than `watchdog_s`. Ctrl-C (and SIGTERM, see `vqbet_cli.signals`) stops the robot first,
 then records the interrupted episode and closes the recording.
 """
 
 from __future__ import annotations
 
-import signal
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -159,24 +157,6 @@ class DeployInterrupted(KeyboardInterrupt):
 
 class _RunEnded(Exception):
     """Internal: a safety stop that ends the whole run (watchdog, deadline misses)."""
-
-
-@contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Treat SIGTERM like Ctrl-C while deploying, so the same stop path runs."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt("terminated")
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def run_deployment(
