@@ -122,7 +122,7 @@ def run_study(
             announce(index + 1, len(arms), variant, seed, "evaluating")
         result = _evaluate_arm(study, variant, seed, source)
         result["trained_here"] = trained
-        if str(source) == str(study.adopted.get(study.arm_dir(variant, seed).name)):
+        if source == study.adopted.get(study.arm_dir(variant, seed).name):
             result["adopted"] = True
         result_path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
