@@ -23,10 +23,10 @@ import json
 import sys
 
 from vqbet_cli.ablate.adopt import adopt_runs
-from vqbet_cli.ablate.study import Study, prepare, run_study
+from vqbet_cli.ablate.study import Study, parse_only, partial_note, prepare, run_study
 from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
 from vqbet_cli.ablate.variants import method_variants
-from vqbet_cli.errors import UsageError, VqbetError
+from vqbet_cli.errors import VqbetError
 from vqbet_cli.train.runs import load_run_config
 
 
@@ -68,13 +68,7 @@ def compare(args: argparse.Namespace) -> None:
         eval_seed=args.eval_seed,
         device=args.device,
     )
-    only = None
-    if args.only is not None:
-        only = {m for m in args.only.split(",") if m}
-        unknown = only - {v.name for v in variants}
-        if unknown:
-            names = ", ".join(sorted(unknown))
-            raise UsageError(f"--only names methods outside --methods: {names}")
+    only = parse_only(study, args.only)
     study.adopted = adopt_runs(study, [Path(r) for r in args.adopt])
     prepare(study, force=False)
     arms = run_study(
@@ -82,12 +76,8 @@ def compare(args: argparse.Namespace) -> None:
         lambda i, n, v, s, doing: print(f"arm {i}/{n}: {v.label}, seed {s}: {doing}"),
         only=only,
     )
-    missing = len(study.arms()) - len(arms)
-    if missing:
-        print(
-            f"{len(arms)} of {len(study.arms())} arms have results; the table is written "
-            "once the other arms have theirs"
-        )
+    if (note := partial_note(study, arms)) is not None:
+        print(note)
         return
     summary = aggregate(arms, [v.name for v in variants])
     main_metric = summary["metrics"][0]

@@ -65,3 +65,18 @@ def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path) -> None:
     clash = cli("ablate", "--beta", "2", "--seeds", "1", "--episodes", "1", "--name", "x")
     assert clash.code != 0 and "--force" in clash.stderr
     assert (base_run / "ablations" / "x" / "arms" / "beta-1-s0" / "result.json").exists()
+
+
+def test_only_splits_a_study_and_the_last_part_writes_the_table(cli, base_run: Path) -> None:
+    args = ["ablate", "--beta", "1", "--seeds", "1", "--episodes", "1", "--name", "parts"]
+    part = cli(*args, "--only", "beta-1")
+    assert part.code == 0, part.stderr
+    assert "1 of 2 arms have results" in part.stderr
+    folder = base_run / "ablations" / "parts"
+    assert (folder / "arms" / "beta-1-s0" / "result.json").exists()
+    assert not (folder / "table.md").exists()
+    unknown = cli(*args, "--only", "beta-2")
+    assert unknown.code == 2 and "unknown arm beta-2; this study has base, beta-1" in unknown.stderr
+    rest = cli(*args, "--only", "base")
+    assert rest.code == 0, rest.stderr
+    assert (folder / "table.md").exists()

@@ -97,6 +97,32 @@ def prepare(study: Study, force: bool) -> None:
 Announce = Callable[[int, int, Variant, int, str], None]
 
 
+def parse_only(study: Study, names: str | None) -> set[str] | None:
+    """The variant names of a comma-separated `--only`, each checked against the study's."""
+    if names is None:
+        return None
+    chosen = {n.strip() for n in names.split(",") if n.strip()}
+    known = [v.name for v in study.variants]
+    unknown = sorted(chosen - set(known))
+    if unknown or not chosen:
+        raise UsageError(
+            f"--only: unknown arm {', '.join(unknown) or '(none named)'}; this study has "
+            f"{', '.join(known)}"
+        )
+    return chosen
+
+
+def partial_note(study: Study, results: list[dict[str, Any]]) -> str | None:
+    """What to tell the user when some arms still have no result (None when all do)."""
+    total = len(study.arms())
+    if len(results) == total:
+        return None
+    return (
+        f"{len(results)} of {total} arms have results; the table is written once the other "
+        "arms have theirs"
+    )
+
+
 def run_study(
     study: Study, announce: Announce | None = None, only: set[str] | None = None
 ) -> list[dict[str, Any]]:

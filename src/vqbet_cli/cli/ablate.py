@@ -20,6 +20,12 @@ Writes <base>/ablations/<id>/: table.md (mean and 95% interval over seeds, the p
 difference to the base), bars.png, results.json and a run directory per trained arm.
 Interrupted, the same command resumes where it stopped.
 
+To split a study across machines or sittings, --only ARMS (comma-separated variant names:
+base, no-residual, beta-1, ...) trains and evaluates only those arms; the table is written
+once every arm has a result (copy the arms/ folders together and run again). --adopt RUN
+takes a run trained elsewhere with `vqbet train` as the arm it matches, refused unless it
+was trained exactly as that arm would be.
+
 Example: vqbet ablate --no-residual --beta 1"""
 
 
@@ -48,10 +54,22 @@ def ablate(
     name: str = typer.Option(None, "--name", help="Study id (default: from the options)."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
     threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    only: str = typer.Option(None, "--only", help="Run only these arms (comma-separated)."),
+    adopt: list[Path] = typer.Option(
+        None, "--adopt", help="A run trained elsewhere, standing in for the arm it matches."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace an existing study of that id."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    from vqbet_cli.ablate.study import Study, prepare, run_study, study_id
+    from vqbet_cli.ablate.adopt import adopt_runs
+    from vqbet_cli.ablate.study import (
+        Study,
+        parse_only,
+        partial_note,
+        prepare,
+        run_study,
+        study_id,
+    )
     from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
     from vqbet_cli.ablate.variants import variants_from_options
     from vqbet_cli.cli.runopts import resolve_run
@@ -97,12 +115,17 @@ def ablate(
         eval_seed=eval_seed,
         device=str(resolve_device(device)),
     )
+    chosen = parse_only(study, only)
+    study.adopted = adopt_runs(study, list(adopt or []))
     prepare(study, force)
 
     def announce(index: int, total: int, variant, seed: int, doing: str) -> None:  # noqa: ANN001
         err.print(f"arm {index}/{total}: {variant.label}, seed {seed}: {doing}", highlight=False)
 
-    arms = run_study(study, announce)
+    arms = run_study(study, announce, only=chosen)
+    if (note := partial_note(study, arms)) is not None:
+        err.print(note, highlight=False)
+        return
     summary = aggregate(arms, [v.name for v in variants])
     written = write_outputs(study.folder, study.plan(), summary, arms, command_line())
     if as_json:
