@@ -77,6 +77,8 @@ def test_only_splits_a_study_and_the_last_part_writes_the_table(cli, base_run: P
     assert not (folder / "table.md").exists()
     unknown = cli(*args, "--only", "beta-2")
     assert unknown.code == 2 and "unknown arm beta-2; this study has base, beta-1" in unknown.stderr
+    not_a_run = cli(*args, "--adopt", "runs/nothing")
+    assert not_a_run.code == 2 and "runs/nothing: no trained policy to adopt" in not_a_run.stderr
     rest = cli(*args, "--only", "base")
     assert rest.code == 0, rest.stderr
     assert (folder / "table.md").exists()
