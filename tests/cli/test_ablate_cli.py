@@ -69,9 +69,10 @@ def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path) -> None:
 
 def test_only_splits_a_study_and_the_last_part_writes_the_table(cli, base_run: Path) -> None:
     args = ["ablate", "--beta", "1", "--seeds", "1", "--episodes", "1", "--name", "parts"]
-    part = cli(*args, "--only", "beta-1")
+    part = cli(*args, "--only", "beta-1", "--json")
     assert part.code == 0, part.stderr
     assert "1 of 2 arms have results" in part.stderr
+    assert json.loads(part.stdout) == {"complete": False, "arms_with_results": 1}
     folder = base_run / "ablations" / "parts"
     assert (folder / "arms" / "beta-1-s0" / "result.json").exists()
     assert not (folder / "table.md").exists()

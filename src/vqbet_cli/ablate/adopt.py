@@ -71,6 +71,7 @@ def match_adopted(
     from vqbet_cli.train.runs import load_run_config
 
     data = _data_fingerprint(base)
+    views = [(key, cfg.method, training_view(cfg)) for key, cfg in arms]  # once, not per run
     adopted: dict[str, Path] = {}
     for run in runs:
         run = Path(run)
@@ -80,14 +81,14 @@ def match_adopted(
         if _data_fingerprint(run) != data:
             raise UsageError(f"{run}: trained on other data than {base}")
         view = training_view(cfg)
-        found = [key for key, arm_cfg in arms if training_view(arm_cfg) == view]
+        found = [key for key, _, arm_view in views if arm_view == view]
         if not found:
-            nearest = [(key, c) for key, c in arms if c.method == cfg.method]
+            nearest = [(key, v) for key, method, v in views if method == cfg.method]
             if not nearest:
-                methods = ", ".join(sorted({c.method for _, c in arms}))
+                methods = ", ".join(sorted({method for _, method, _ in views}))
                 raise UsageError(f"{run}: a {cfg.method} run; this study trains {methods}")
-            key, arm_cfg = min(nearest, key=lambda a: len(_differences(training_view(a[1]), view)))
-            diff = "; ".join(_differences(training_view(arm_cfg), view)[:3])
+            key, arm_view = min(nearest, key=lambda a: len(_differences(a[1], view)))
+            diff = "; ".join(_differences(arm_view, view)[:3])
             raise UsageError(f"{run}: trained unlike any arm; nearest is {key}: {diff}")
         if found[0] in adopted:
             raise UsageError(f"{run} and {adopted[found[0]]} both stand in for {found[0]}")

@@ -125,6 +125,8 @@ def ablate(
     arms = run_study(study, announce, only=chosen)
     if (note := partial_note(study, arms)) is not None:
         err.print(note, highlight=False)
+        if as_json:
+            print_json({"complete": False, "arms_with_results": len(arms)})
         return
     summary = aggregate(arms, [v.name for v in variants])
     written = write_outputs(study.folder, study.plan(), summary, arms, command_line())
