@@ -5,7 +5,9 @@ Episode i resets the environment with seed S+i and makes the expert with
 `make_expert(env, np.random.default_rng(S+i), noise)`, as `vqbet data collect` does. An
 episode succeeds when its 4 tasks were completed in the order the expert chose. Prints one
 JSON object: success rate, steps, how often each of the 7 tasks was chosen and completed,
-the number of distinct orders completed and their entropy (bits).
+the number of distinct orders completed and their entropy (bits), and how smooth its actions
+are: the mean change of an arm joint's action from one step to the next (actions are in
+[-1, 1]; a policy imitates a smooth expert more easily than one whose commands chatter).
 
     python benchmarks/kitchen_expert.py [--episodes 200] [--seed 0] [--noise 0.0]
 """
@@ -29,8 +31,14 @@ def run_episode(env: KitchenEnv, seed: int, noise: float) -> dict[str, object]:
     expert = make_expert(env, np.random.default_rng(seed), noise)
     expert.reset(obs)
     steps = 0
+    previous = None
+    change = 0.0
     while True:
-        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        action = expert.act(obs)
+        if previous is not None:
+            change += float(np.abs(action[:7] - previous[:7]).mean())
+        previous = action
+        obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         if terminated or truncated:
             break
@@ -40,6 +48,7 @@ def run_episode(env: KitchenEnv, seed: int, noise: float) -> dict[str, object]:
         "completed": done,
         "success": bool(info["is_success"]) and done[:4] == expert.tasks,
         "steps": steps,
+        "action_change": change / max(1, steps - 1),
     }
 
 
@@ -77,6 +86,7 @@ def main() -> None:
                 if not r["success"]
             )
         ),
+        "mean_action_change": float(np.mean([r["action_change"] for r in results])),
         "distinct_orders": len(orders),
         "order_entropy_bits": entropy_bits(list(orders.values())),
         "max_order_entropy_bits": float(np.log2(7 * 6 * 5 * 4)),

@@ -84,13 +84,19 @@ def test_the_expert_does_four_tasks_in_its_order_and_the_env_reports_it() -> Non
     obs, _ = env.reset(seed=3)
     expert = make_expert(env, np.random.default_rng(3))
     expert.reset(obs)
+    actions = []
     while True:
-        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        actions.append(expert.act(obs))
+        obs, _, terminated, truncated, info = env.step(actions[-1])
         if terminated or truncated:
             break
     assert info["is_success"] and env.completed == expert.tasks
     assert info["mode"] == expert.mode == order_mode(expert.tasks)
     assert mode_name(info["mode"]) == " > ".join(expert.tasks)
+    # Smooth commands, not chatter: the arm joints' actions change little from step to step
+    # (0.23 per joint per step with the old gain of 3, about 0.09 now).
+    change = np.abs(np.diff(np.array(actions)[:, :7], axis=0)).mean()
+    assert change < 0.12
 
 
 def test_orders_and_modes() -> None:

@@ -15,7 +15,7 @@ relative to the model's own sites and joint anchors:
 
 Between tasks the hand backs off and the arm returns to its home posture in joint space, so
 every task starts from the same configuration; every script ends as soon as its task is
-done. Four tasks take 250-450 steps (the kitchen's default limit is 500). With `noise`,
+done. Four tasks take 250-490 steps (the kitchen's default limit is 500). With `noise`,
 Gaussian noise of that scale is added to every action (the noise-free one is
 `clean_action`).
 """
@@ -29,9 +29,16 @@ import numpy as np
 
 from vqbet_cli.envs.kitchen import ORDERS, TASKS, KitchenEnv, task_definitions
 
-# Controller: metres per step, the joint-velocity gain, DLS damping.
+# Controller: metres per step, the joint-velocity gain, DLS damping. The environment's
+# position servos lag the joint step an action asks for, so a gain above 1 is needed to keep
+# pace; 3 did too, but made the arm overshoot and its commands flip sign from step to step
+# (a mean action change of 0.23 per joint per step against 0.09 at 1.5), which a policy
+# cannot tell from noise. Below 1.5 the hand is too slow for the scripts' step budgets.
 MAX_SPEED = 0.05
-ACTION_GAIN = 3.0
+ACTION_GAIN = 1.5
+# Pulling a door open needs the stiffer gain: at 1.5 the hand stalls against the door's
+# resistance part of the way round.
+ARC_GAIN = 3.0
 DAMPING = 0.05
 BIAS_RANGE, BIAS_GAIN, BIAS_LIMIT = 0.05, 0.3, 0.04
 MAX_TURN = 0.1  # radians per step
@@ -42,8 +49,9 @@ JOINT_STEP_PER_ACTION = 0.16
 OPEN, CLOSED = 0.04, 0.0
 RETREAT_Y = 0.38  # the hand backs off to this depth (world y) between tasks
 GRASP_STEPS = 8  # the fingers need this long to close on a handle
-HINGE_DZ, HINGE_SHRINK, HINGE_TURN, HINGE_STEP = -0.1, 0.85, 0.3, 0.07
-HOME_STEPS, HOME_TOL, HOME_GAIN = 25, 0.03, 1.0  # the return to the home posture
+HINGE_DZ, HINGE_SHRINK, HINGE_TURN, HINGE_STEP, HINGE_END = -0.1, 0.85, 0.3, 0.07, 1.7
+# The return to the home posture; a gain of 1 overshot there as well.
+HOME_STEPS, HOME_TOL, HOME_GAIN = 25, 0.03, 0.5
 # Scripts push a little past "done" so that a task stays done when the hand lets go.
 MARGIN = 0.08
 
@@ -99,6 +107,7 @@ class ArmController:
         grip: float,
         rotation: np.ndarray | None = None,
         integrate: bool = False,
+        gain: float | None = None,
     ) -> np.ndarray:
         rotation = self.home_rotation if rotation is None else rotation
         self._mujoco.mj_jacSite(self.model, self.data, self._jp, self._jr, self.site)
@@ -116,7 +125,7 @@ class ArmController:
         twist = np.concatenate([move, turn])
         dq = jac.T @ np.linalg.solve(jac @ jac.T + DAMPING**2 * np.eye(6), twist)
         action = np.zeros(9)
-        action[:7] = ACTION_GAIN * dq / JOINT_STEP_PER_ACTION
+        action[:7] = (ACTION_GAIN if gain is None else gain) * dq / JOINT_STEP_PER_ACTION
         action[7:9] = (grip - self.data.qpos[7:9]) / JOINT_STEP_PER_ACTION
         return np.clip(action, -1.0, 1.0)
 
@@ -197,6 +206,7 @@ class KitchenExpert:
         rotation: np.ndarray | None = None,
         until: Callable[[], bool] | None = None,
         keep_bias: bool = False,
+        gain: float | None = None,
     ) -> Script:
         """Move towards `target` for at most `steps` steps, until within `tol` (0: never)
         or until `until()` holds. `keep_bias`: go on correcting by the steady-state error
@@ -207,7 +217,7 @@ class KitchenExpert:
             self.arm.new_waypoint()
         for _ in range(steps):
             goal = target() if callable(target) else target
-            yield self.arm.action(goal, grip, rotation, integrate=tol > 0)
+            yield self.arm.action(goal, grip, rotation, integrate=tol > 0, gain=gain)
             if tol and np.linalg.norm(self.arm.position() - goal) < tol and self._aligned(rotation):
                 return
             if until is not None and until():
@@ -275,7 +285,7 @@ class KitchenExpert:
         for angle in np.linspace(0.0, end, count + 1)[1:]:
             rotation = rot_z(angle * turn) @ self.arm.home_rotation
             target = hinge + rot_z(angle) @ radius
-            yield from self._go(target, CLOSED, ARC_HOLD, tol=0, rotation=rotation)
+            yield from self._go(target, CLOSED, ARC_HOLD, tol=0, rotation=rotation, gain=ARC_GAIN)
             if self._done(task, MARGIN):
                 break
         yield from self._go(self.arm.position(), OPEN, 3, tol=0, rotation=rotation)
@@ -297,7 +307,7 @@ class KitchenExpert:
         # The handle's lower end: the grasp holds there and does not slide along the bar.
         yield from self._grasp(self._site("hinge_site2") + [0.0, 0.02, HINGE_DZ])
         yield from self._arc(
-            "right_hinge_cabinet", HINGE_SHRINK, 1.7, HINGE_TURN, "hinge cabinet", HINGE_STEP
+            "right_hinge_cabinet", HINGE_SHRINK, HINGE_END, HINGE_TURN, "hinge cabinet", HINGE_STEP
         )
 
     def _kettle(self) -> Script:
