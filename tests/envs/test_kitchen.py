@@ -94,7 +94,7 @@ def test_the_expert_does_four_tasks_in_its_order_and_the_env_reports_it() -> Non
     assert info["mode"] == expert.mode == order_mode(expert.tasks)
     assert mode_name(info["mode"]) == " > ".join(expert.tasks)
     # Smooth commands, not chatter: the arm joints' actions change little from step to step
-    # (0.23 per joint per step with the old gain of 3, about 0.09 now).
+    # (in this episode 0.25 per joint per step with the old gain of 3, 0.08 now).
     change = np.abs(np.diff(np.array(actions)[:, :7], axis=0)).mean()
     assert change < 0.12
 
