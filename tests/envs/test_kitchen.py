@@ -79,6 +79,22 @@ def test_each_script_completes_its_task_from_the_default_start(task: str) -> Non
     assert terminated and env.completed == [task]
 
 
+@pytest.mark.parametrize("seed", [4, 5, 7])
+def test_the_microwave_pull_holds_the_handle_under_collection_noise(seed: int) -> None:
+    # With noise 0.02 (the Kitchen collection's) and the old 0.04 rad per arc increment,
+    # the hand slipped off the handle at a third of the way on these seeds.
+    env = KitchenEnv(n_tasks=1, max_steps=200)
+    obs, _ = env.reset(seed=seed)
+    expert = _expert(env, ["microwave"])
+    expert.noise, expert.rng = 0.02, np.random.default_rng(seed)
+    expert.reset(obs)
+    for _ in range(200):
+        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        if terminated or truncated:
+            break
+    assert terminated and env.completed == ["microwave"]
+
+
 def test_the_expert_does_four_tasks_in_its_order_and_the_env_reports_it() -> None:
     env = KitchenEnv()
     obs, _ = env.reset(seed=3)

@@ -15,7 +15,7 @@ relative to the model's own sites and joint anchors:
 
 Between tasks the hand backs off and the arm returns to its home posture in joint space, so
 every task starts from the same configuration; every script ends as soon as its task is
-done. Four tasks take 250-490 steps (the kitchen's default limit is 500). With `noise`,
+done. Four tasks take 250-495 steps (the kitchen's default limit is 500). With `noise`,
 Gaussian noise of that scale is added to every action (the noise-free one is
 `clean_action`).
 """
@@ -50,6 +50,7 @@ JOINT_STEP_PER_ACTION = 0.16
 OPEN, CLOSED = 0.04, 0.0
 RETREAT_Y = 0.38  # the hand backs off to this depth (world y) between tasks
 GRASP_STEPS = 8  # the fingers need this long to close on a handle
+MICROWAVE_STEP = 0.03  # radians of door angle per ARC_HOLD steps
 HINGE_DZ, HINGE_SHRINK, HINGE_TURN, HINGE_STEP, HINGE_END = -0.1, 0.85, 0.3, 0.07, 1.7
 # The return to the home posture; a gain of 1 overshot there as well.
 HOME_STEPS, HOME_TOL, HOME_GAIN = 25, 0.03, 0.5
@@ -302,7 +303,9 @@ class KitchenExpert:
     def _microwave(self) -> Script:
         yield from self._grasp(self._site("microhandle_site"))
         # Slowly, and turning the hand less than the door: faster or stiffer pulls slip.
-        yield from self._arc("microwave", 1.0, -1.1, 0.7, "microwave", 0.04)
+        # With action noise 0.02, 7 of 20 pulls slipped at 0.04 rad per ARC_HOLD steps and
+        # none of 40 at MICROWAVE_STEP (benchmarks/kitchen_expert.py --noise 0.02).
+        yield from self._arc("microwave", 1.0, -1.1, 0.7, "microwave", MICROWAVE_STEP)
 
     def _hinge_cabinet(self) -> Script:
         # The handle's lower end: the grasp holds there and does not slide along the bar.
