@@ -10,7 +10,7 @@ cabinet, hinge cabinet, bottom burner, top burner; each done once its joints are
 of their goal). `info["completed"]` lists the completed tasks (indices into TASKS) in the
 order they were done, and `info["mode"]` numbers the order of the first four (ORDERS).
 An episode succeeds, and ends, once `n_tasks` (4, as in the datasets) are done, or is cut at
-`max_steps`: 500 by default, because the scripted expert takes 250-490 steps for four tasks;
+`max_steps`: 500 by default, because the scripted expert takes 250-495 steps for four tasks;
 the original benchmark's 280 (for its human demonstrations) is BENCHMARK_MAX_STEPS.
 
 MuJoCo: gymnasium-robotics compares joint types with `==` against mujoco's enum, which
@@ -40,7 +40,7 @@ TASKS = (
     "top burner",
 )
 N_TASKS = 4
-# The scripted expert needs 250-490 steps for 4 tasks (it returns to its home posture
+# The scripted expert needs 250-495 steps for 4 tasks (it returns to its home posture
 # between tasks, which the original human demonstrations did not); 280 is the original
 # benchmark's limit, for data recorded by people (KitchenEnv(max_steps=280)).
 MAX_STEPS = 500

@@ -32,7 +32,7 @@ from vqbet_cli.envs.kitchen import ORDERS, TASKS, KitchenEnv, task_definitions
 # Controller: metres per step, the joint-velocity gain, DLS damping. The environment's
 # position servos lag the joint step an action asks for, so a gain above 1 is needed to keep
 # pace; 3 did too, but made the arm overshoot and its commands flip sign from step to step
-# (a mean action change of 0.235 per joint per step over 200 episodes, against 0.114 now;
+# (a mean action change of 0.235 per joint per step over 200 episodes, against 0.112 now;
 # benchmarks/kitchen_expert.py), which a policy cannot tell from noise. Below 1.5 the hand
 # is too slow for the scripts' step budgets.
 MAX_SPEED = 0.05
