@@ -199,3 +199,33 @@ def test_code_usage_is_recounted_from_the_same_data_only(
     model.tokenizer.combo_counts = None
     ensure_code_usage(model, run)
     assert model.tokenizer.combo_counts is None
+
+
+def test_resuming_a_finished_tokenizer_leaves_its_files_alone(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    first = train_tokenizer(run, cfg)
+    folder = run / "tokenizer"
+
+    def files() -> dict[str, tuple[int, bytes]]:
+        return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in folder.glob("*.*")}
+
+    before = files()
+    again = train_tokenizer(run, cfg, resume=True)
+    assert files() == before
+    assert again["train"] == first["train"]
+
+
+def test_resuming_with_more_tokenizer_steps_trains_them(
+    tmp_path: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    import dataclasses
+
+    run, cfg = _run(tmp_path, tiny_data, tiny_config)
+    train_tokenizer(run, cfg)
+    longer = dataclasses.replace(cfg, tokenizer=dataclasses.replace(cfg.tokenizer, steps=40))
+    metrics = train_tokenizer(run, longer, resume=True)
+    assert metrics["training"]["steps"] == 40
+    saved = json.loads((run / "tokenizer" / "metrics.json").read_text())
+    assert saved["training"]["steps"] == 40

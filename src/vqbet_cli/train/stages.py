@@ -113,6 +113,11 @@ def train_tokenizer(
     """Train the tokenizer on the run's data and write `run/tokenizer/`."""
     tcfg = cfg.tokenizer
     demos = load_demonstrations(cfg.data)
+    out = Path(run) / TOKENIZER
+    if resume:
+        kept = finished_tokenizer_metrics(out, cfg, demos)
+        if kept is not None:  # nothing left to train: leave its files as they are
+            return kept
     train_eps, hold_eps = tokenizer_split(demos, cfg)
     chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
     torch.manual_seed(tcfg.seed)
@@ -128,7 +133,6 @@ def train_tokenizer(
         lr=tcfg.lr,
         weight_decay=tcfg.weight_decay,
     )
-    out = Path(run) / TOKENIZER
 
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         loss, info = tok(data[idx], generator=vq_gen)
@@ -171,6 +175,25 @@ def train_tokenizer(
         policy_hash=None,
     )
     return metrics
+
+
+def finished_tokenizer_metrics(
+    folder: Path, cfg: RunConfig, demos: Demonstrations
+) -> dict[str, Any] | None:
+    """The metrics of a tokenizer artefact that already holds what `cfg` asks for (same
+    config, same data, every step trained), or None when it must be (re)trained."""
+    try:
+        manifest = read_manifest(folder, "tokenizer")
+        spec = load_yaml(folder / "config.yaml")
+        metrics = json.loads((folder / "metrics.json").read_text())
+    except (ArtifactError, UsageError, OSError, ValueError):
+        return None
+    same = (
+        spec.get("tokenizer") == to_dict(cfg.tokenizer)
+        and manifest.get("data_fingerprint") == demos.fingerprint
+        and metrics.get("training", {}).get("steps", -1) >= cfg.tokenizer.steps
+    )
+    return metrics if same else None
 
 
 def tokenizer_split(demos: Demonstrations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
