@@ -57,3 +57,19 @@ def test_kitchen_metrics_count_tasks_per_episode() -> None:
     m = kitchen_metrics(episodes)
     assert m["tasks_mean"]["mean"] == pytest.approx(12 / 5)
     assert [m[f"p{k}"]["mean"] for k in range(1, 5)] == pytest.approx([0.8, 0.6, 0.6, 0.4])
+
+
+def test_kitchen_metrics_count_each_task_and_which_came_first() -> None:
+    from vqbet_cli.envs.kitchen import TASKS
+    from vqbet_cli.evaluate.metrics import kitchen_metrics
+
+    # Task indices in the order done; the last episode did nothing.
+    episodes = [
+        _episode(tasks_done=2, completed=[0, 1]),
+        _episode(tasks_done=1, completed=[1]),
+        _episode(tasks_done=3, completed=[0, 2, 1]),
+        _episode(tasks_done=0, completed=[]),
+    ]
+    m = kitchen_metrics(episodes)
+    assert m["task_counts"] == {t: [2, 3, 1, 0, 0, 0, 0][i] for i, t in enumerate(TASKS)}
+    assert m["first_task_counts"] == {t: [2, 1, 0, 0, 0, 0, 0][i] for i, t in enumerate(TASKS)}

@@ -63,3 +63,16 @@ def test_read_metrics_refuses_what_is_not_an_evaluation(tmp_path: Path) -> None:
     (tmp_path / "metrics.json").write_text(json.dumps({"x": 1}))
     with pytest.raises(ArtifactError, match="not an evaluation"):
         read_metrics(tmp_path / "metrics.json")
+
+
+def test_report_lists_kitchen_tasks_when_counted(tmp_path: Path) -> None:
+    kitchen = {
+        **METRICS,
+        "env": "kitchen",
+        "task_counts": {"microwave": 7, "kettle": 3},
+        "first_task_counts": {"microwave": 5, "kettle": 1},
+    }
+    text = write_report(tmp_path, kitchen, "vqbet eval", "0.1.0", {}, []).read_text()
+    assert "| microwave | 7 | 5 |" in text and "| kettle | 3 | 1 |" in text
+    plain = write_report(tmp_path, METRICS, "vqbet eval", "0.1.0", {}, []).read_text()
+    assert "## Tasks" not in plain

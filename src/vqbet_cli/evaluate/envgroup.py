@@ -32,7 +32,8 @@ class StepResult:
 
 
 def scalar_info(info: dict[str, Any]) -> dict[str, Any]:
-    """The JSON-able part of an info dict: numbers, booleans and lists of int lists."""
+    """The JSON-able part of an info dict: numbers, booleans, int lists (Kitchen's
+    completed tasks) and lists of int lists."""
     kept: dict[str, Any] = {}
     for key, value in info.items():
         if isinstance(value, (bool, np.bool_)):
@@ -41,6 +42,10 @@ def scalar_info(info: dict[str, Any]) -> dict[str, Any]:
             kept[key] = int(value)
         elif isinstance(value, (float, np.floating)):
             kept[key] = float(value)
+        elif isinstance(value, (list, tuple)) and all(
+            isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in value
+        ):
+            kept[key] = [int(v) for v in value]
         elif isinstance(value, (list, tuple)) and all(
             isinstance(v, (list, tuple)) and all(isinstance(x, (int, np.integer)) for x in v)
             for v in value

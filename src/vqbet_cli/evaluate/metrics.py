@@ -52,10 +52,22 @@ def blockpush_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
 
 def kitchen_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
     """Tasks completed per episode (of 4): their mean, and p1..p4, the share of episodes
-    that completed at least k tasks."""
+    that completed at least k tasks; and per task, how many episodes completed it
+    (`task_counts`) and how many did it first (`first_task_counts`), which show where a
+    policy that stalls gets stuck."""
+    from vqbet_cli.envs.kitchen import TASKS
+
     done = np.array([int(e.final_info.get("tasks_done", 0)) for e in episodes], dtype=np.float64)
     n = len(episodes)
     metrics: dict[str, Any] = {"tasks_mean": mean_interval(done)}
     for k in range(1, 5):
         metrics[f"p{k}"] = proportion_interval(int((done >= k).sum()), n)
+    completed = [list(e.final_info.get("completed", [])) for e in episodes]
+    metrics["task_counts"] = {
+        task: sum(i in tasks for tasks in completed) for i, task in enumerate(TASKS)
+    }
+    metrics["first_task_counts"] = {
+        task: sum(bool(tasks) and tasks[0] == i for tasks in completed)
+        for i, task in enumerate(TASKS)
+    }
     return metrics

@@ -32,6 +32,17 @@ def metric_rows(metrics: Mapping[str, Any]) -> list[tuple[str, float, str]]:
     return rows
 
 
+def _task_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """Per-task completions (Kitchen), where the environment reports them."""
+    done = metrics.get("task_counts")
+    if not isinstance(done, Mapping):
+        return []
+    first = metrics.get("first_task_counts", {}) or {}
+    lines = ["## Tasks", "", "| task | episodes completing it | done first |", "|---|---|---|"]
+    lines += [f"| {task} | {count} | {first.get(task, 0)} |" for task, count in done.items()]
+    return lines + [""]
+
+
 def write_report(
     folder: Path,
     metrics: Mapping[str, Any],
@@ -69,6 +80,7 @@ def write_report(
         + _matched_note(metrics.get("data_entropy_bits_matched")),
         "",
     ]
+    lines += _task_lines(metrics)
     if plots:
         lines += ["## Plots", ""]
         lines += [f"![{plot.stem}]({plot.name})" for plot in plots]
