@@ -25,6 +25,8 @@ from vqbet_cli import load_policy
 from vqbet_cli.envs.kitchen import TASKS
 from vqbet_cli.envs.kitchen_expert import task_distance
 from vqbet_cli.envs.registry import make_env
+from vqbet_cli.evaluate.metrics import kitchen_metrics
+from vqbet_cli.evaluate.rollouts import Episode
 
 # Moved this share of the way to the goal: the policy took the task on.
 STARTED_SHARE = 0.2
@@ -39,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     policy = load_policy(args.policy, checkpoint=args.checkpoint)
     env = make_env("kitchen")
-    per_task: collections.Counter[str] = collections.Counter()
+    episodes: list[Episode] = []
     by_position: dict[int, collections.Counter[str]] = collections.defaultdict(collections.Counter)
     started: collections.Counter[str] = collections.Counter()
     nearest: dict[str, list[float]] = {t: [] for t in TASKS}
@@ -57,17 +59,19 @@ def main() -> None:
         started.update(t for t in TASKS if near[t] <= (1 - STARTED_SHARE) * start[t])
         for t in TASKS:
             nearest[t].append(near[t])
+        episodes.append(Episode(seed=seed))
+        episodes[-1].record_info(info)
         done = [TASKS[i] for i in info["completed"]]
-        per_task.update(done)
         for position, task in enumerate(done, start=1):
             by_position[position][task] += 1
+    counted = kitchen_metrics(episodes)  # the same counts as `vqbet eval`
     print(
         json.dumps(
             {
                 "policy": args.policy,
                 "episodes": args.episodes,
-                "tasks_mean": sum(per_task.values()) / args.episodes,
-                "completions_per_task": {t: per_task.get(t, 0) for t in TASKS},
+                "tasks_mean": counted["tasks_mean"]["mean"],
+                "completions_per_task": counted["task_counts"],
                 "by_position": {k: dict(v) for k, v in sorted(by_position.items())},
                 "started_per_task": {t: started.get(t, 0) for t in TASKS},
                 "median_nearest_distance": {
