@@ -25,6 +25,7 @@ from vqbet_cli.cli import (
     train,
     zoo,
 )
+from vqbet_cli.cli.helptext import reflow_app
 from vqbet_cli.errors import VqbetError
 
 INTERNAL_ERROR = 70
@@ -47,6 +48,7 @@ app.add_typer(data.app, name="data")
 app.add_typer(zoo.app, name="zoo")
 for module in (tokenize, train, evaluate, rollout, ablate, benchmark, deploy, quickstart):
     module.register(app)
+reflow_app(app)
 
 
 def _version(value: bool) -> None:

@@ -142,7 +142,9 @@ def import_data(
 
     diffusion-policy: a Diffusion Policy replay buffer; PushT buffers also get `obs`, the 9
     keypoints flattened (x0, y0, x1, y1, ...) followed by the agent x, y (20 numbers).
+
     npz: time-major arrays plus `episode_ends` (cumulative) or `episode_lengths`.
+
     bet-kitchen: a folder with the relay-kitchen arrays (observations_seq.npy, actions_seq.npy,
     existence_mask.npy); d4rl: a D4RL or Minari Franka Kitchen HDF5 file (needs h5py). Both
     give the 30-number kitchen state as `obs` and the 9-number `action`.

@@ -15,7 +15,9 @@ from vqbet_cli.cli.common import MASK_HELP, command_line, err, out, print_json, 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
 For PushT: final coverage, max coverage and success rate; for BlockPush: p1 (a block in a
-target), p2 (both) and the distribution of the 4 orders with its entropy. Means come with
+target), p2 (both) and the distribution of the 4 orders with its entropy; for Kitchen: tasks
+completed per episode (tasks_mean, p1 .. p4 = at least k of 4), how often each task was
+done and done first, and the entropy of the completion orders. Means come with
 95% intervals, and the policy's per-step latency is measured. Results are printed and
 written to the run's eval/ folder (for a zoo model, to ./eval/zoo-NAME/).
 
