@@ -99,7 +99,7 @@ def run_stages(
     """Resolve the run, config and method, then train the requested stages in order."""
     import dataclasses
 
-    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.artifacts import atomic_write_text, ensure_writable_target
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
@@ -155,7 +155,7 @@ def run_stages(
                 highlight=False,
             )
     out.print(f"wrote {run}", highlight=False)
-    (run / "last_train.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(run / "last_train.json", json.dumps(summary, indent=2) + "\n")
 
 
 def _requested_method(method: str | None, config: Path | None, run: Path | None) -> str:
