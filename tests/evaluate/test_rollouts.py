@@ -119,11 +119,3 @@ def test_traced_sampling_graph_equals_the_eager_modules() -> None:
     b = run_episodes(eager, "blockpush", seeds, record=True)
     assert fast._traced and eager._traced is False
     assert _trace(a) == _trace(b)
-
-
-def test_an_environment_of_another_observation_size_is_refused_in_words(
-    blockpush_policy,
-) -> None:
-    # zoo:blockpush reads BlockPush's observations; PushT's are another size.
-    with pytest.raises(VqbetError, match=r"trained on blockpush\); pusht gives 20"):
-        run_episodes(blockpush_policy, "pusht", [0], record=False, batch_size=1)

@@ -102,3 +102,14 @@ def test_receding_horizon_executes_the_first_actions_of_each_chunk() -> None:
     policy.reset(1)
     actions = [float(policy.act(np.zeros(3))[0]) for _ in range(7)]
     assert actions == [0, 1, 2, 100, 101, 102, 200]
+
+
+def test_observations_of_another_size_are_refused_in_words() -> None:
+    policy = load_policy("zoo:blockpush")  # 16 observation numbers, BlockPush's
+    with pytest.raises(
+        UsageError, match=r"takes observations of 16 numbers \(trained on blockpush\); got 20"
+    ):
+        policy.act(np.zeros(20))
+    policy.reset(2)
+    with pytest.raises(UsageError, match=r"call reset\(batch_size\) first"):
+        policy.act_batch(np.zeros((3, 16)))

@@ -107,7 +107,6 @@ def _run_batch(
         start = time.perf_counter()
         obs, frames = envs.reset(seeds)
         timing.env_s += time.perf_counter() - start
-        check_observation_size(policy, env_name, obs.shape[-1])
         for episode, frame in zip(episodes, frames, strict=True):
             if frame is not None:
                 episode.frames.append(frame)
@@ -148,18 +147,6 @@ def _run_batch(
                 if active:
                     policy.keep_rows(keep)
     return episodes
-
-
-def check_observation_size(policy: Policy, env_name: str, size: int) -> None:
-    """Refuse, in words, an environment whose observations the policy was not trained on."""
-    from vqbet_cli.errors import UsageError
-
-    if size != policy.obs_dim:
-        trained = f" (trained on {policy.env})" if policy.env else ""
-        raise UsageError(
-            f"the policy takes observations of {policy.obs_dim} numbers{trained}; "
-            f"{env_name} gives {size}"
-        )
 
 
 def measure_latency(

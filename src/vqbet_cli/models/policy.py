@@ -220,6 +220,13 @@ class Policy:
         """Actions (B, A) for one observation of each environment (B, O)."""
         # Through float32 first: the observations the policy was trained on were float32.
         obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim == 2 and obs.shape[1] != self.obs_dim:
+            # Another environment's observations, not a batch-size slip: say which.
+            trained = f" (trained on {self.env})" if self.env else ""
+            raise UsageError(
+                f"the policy takes observations of {self.obs_dim} numbers{trained};"
+                f" got {obs.shape[1]}"
+            )
         if obs.shape != (self.batch_size, self.obs_dim):
             raise UsageError(
                 f"expected observations of shape ({self.batch_size}, {self.obs_dim}),"
