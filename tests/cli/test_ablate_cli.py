@@ -83,3 +83,24 @@ def test_only_splits_a_study_and_the_last_part_writes_the_table(cli, base_run: P
     rest = cli(*args, "--only", "base")
     assert rest.code == 0, rest.stderr
     assert (folder / "table.md").exists()
+
+
+def test_a_run_trained_elsewhere_finds_its_data_from_any_folder(
+    cli, base_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The base recorded its data as "demos.zarr", relative to the folder it trained in.
+    base = base_run.resolve()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    args = ["--run", base, "--beta", "1", "--seeds", "1", "--episodes", "1", "--name", "away"]
+    result = cli("ablate", *args)
+    assert result.code == 0, result.stderr
+    from vqbet_cli.train.runs import load_run_config
+
+    arm = load_run_config(base / "ablations" / "away" / "arms" / "beta-1-s0")
+    assert Path(arm.data).resolve() == (tmp_path / "demos.zarr").resolve()
+    # Evaluations find it too, to compare outcomes with it.
+    from vqbet_cli import load_policy
+
+    assert Path(load_policy(base).info["data"]).resolve() == (tmp_path / "demos.zarr").resolve()

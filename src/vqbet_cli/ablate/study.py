@@ -245,10 +245,10 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.evaluate.stats import metric_mean
     from vqbet_cli.models.policy import SamplingConfig, default_sampling, load_policy
     from vqbet_cli.train.evaluation import evaluation_env
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.train.runs import load_run_config, locate_data
 
     cfg = load_run_config(source)
-    env = evaluation_env(EpisodeStore.open(cfg.data).env)
+    env = evaluation_env(EpisodeStore.open(locate_data(cfg.data, source) or cfg.data).env)
     # Every arm samples as the base recommends (its sampling.yaml), plus the variant's change.
     # An arm of another method keeps only the seed: the rest is tuned to the base's method
     # (a diffusion arm executes its chunks its own way, see `default_execution`).

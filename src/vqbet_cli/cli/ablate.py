@@ -74,7 +74,7 @@ def ablate(
     from vqbet_cli.ablate.variants import variants_from_options
     from vqbet_cli.cli.runopts import resolve_run
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.train.runs import load_run_config, locate_data
     from vqbet_cli.train.stages import resolve_device
 
     if seeds < 1 or episodes < 1:
@@ -89,8 +89,12 @@ def ablate(
         torch.set_num_threads(threads)
     base = resolve_run(run)
     base_cfg = load_run_config(base)
-    if not Path(base_cfg.data).exists():
+    located = locate_data(base_cfg.data, base)
+    if located is None:
         raise UsageError(f"{base}: its data {base_cfg.data} is not there to train variants on")
+    # Kept as recorded where it resolves as is, so a resumed study keeps its tokenizer keys.
+    if not Path(base_cfg.data).exists():
+        base_cfg.data = str(located)
     variants = variants_from_options(
         base_cfg,
         no_residual=no_residual,

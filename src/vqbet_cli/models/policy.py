@@ -329,6 +329,7 @@ def load_policy(
     `checkpoint`: the policy as saved at that training step of a run directory instead, or
     "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
     """
+    from vqbet_cli.train.runs import locate_data
     from vqbet_cli.train.stages import (
         ensure_code_usage,
         load_best_model,
@@ -351,4 +352,6 @@ def load_policy(
         where = str(root)
     if sampling.mask_dead_codes:
         ensure_code_usage(model, root)
+    if (data := locate_data(info.get("data"), root)) is not None:
+        info = {**info, "data": str(data)}
     return Policy(model, {**info, "path": where}, sampling, device)

@@ -40,6 +40,23 @@ def load_run_config(run: Path) -> RunConfig:
     return cfg
 
 
+def locate_data(recorded: str | Path | None, run: Path) -> Path | None:
+    """Where a run's recorded dataset is now: the path as recorded (relative to the folder
+    training ran in), else, for a relative path, under the nearest folder above the run
+    that holds it, so a run works from any folder; None when it is in neither place."""
+    if not recorded:
+        return None
+    path = Path(recorded)
+    if path.exists():
+        return path
+    if path.is_absolute():
+        return None
+    for folder in Path(run).resolve().parents:
+        if (folder / path).exists():
+            return folder / path
+    return None
+
+
 def update_run_manifest(run: Path, **fields: object) -> dict:
     """Rewrite the run manifest, keeping what earlier stages recorded."""
     previous = {}

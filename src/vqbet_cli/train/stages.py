@@ -50,7 +50,13 @@ from vqbet_cli.train.data import (
     step_windows,
 )
 from vqbet_cli.train.loop import LoopResult, train_loop
-from vqbet_cli.train.runs import POLICY, TOKENIZER, load_run_config, update_run_manifest
+from vqbet_cli.train.runs import (
+    POLICY,
+    TOKENIZER,
+    load_run_config,
+    locate_data,
+    update_run_manifest,
+)
 
 # tokenizer/code_usage.safetensors: how often each code combination occurs in the data.
 CODE_USAGE = "code_usage.safetensors"
@@ -568,7 +574,8 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
     weights = folder / AVERAGED_FILE
     tensors = load_tensors(weights if weights.exists() else folder / "model.safetensors")
     obs_dim = int(tensors["obs_normalizer.mean"].shape[0])
-    env = EpisodeStore.open(cfg.data).env if Path(cfg.data).exists() else None
+    data = locate_data(cfg.data, run)
+    env = EpisodeStore.open(data).env if data is not None else None
     info: dict[str, Any] = {"env": env, "checkpoint": step}
     if method.needs_tokenizer:
         tok, tok_manifest = run_tokenizer(run)
