@@ -93,7 +93,7 @@ def ablate(
     if located is None:
         raise UsageError(f"{base}: its data {base_cfg.data} is not there to train variants on")
     # Kept as recorded where it resolves as is, so a resumed study keeps its tokenizer keys.
-    if not Path(base_cfg.data).exists():
+    if located != Path(base_cfg.data):
         base_cfg.data = str(located)
     variants = variants_from_options(
         base_cfg,
