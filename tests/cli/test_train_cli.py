@@ -353,3 +353,21 @@ def test_diffusion_policies_train_load_and_act_through_the_cli(
     result = cli("eval", "--run", run, "--env", "pusht", "--episodes", 1, "--no-plots", "--json")
     assert result.code == 0, result.stderr
     assert json.loads(result.stdout)["episodes"] == 1
+
+
+def test_a_run_resumes_from_another_folder(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Trained with a relative data path, then resumed from a folder where it does not resolve.
+    data, config = tiny
+    monkeypatch.chdir(tmp_path)
+    args = ["--run", "runs/r", "--config", config, "--device", "cpu"]
+    result = cli("train", "--stage", "all", "--data", data.name, *args)
+    assert result.code == 0, result.stderr
+    run = (tmp_path / "runs" / "r").resolve()
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    resumed = cli("train", "--stage", "gpt", "--run", run, "--device", "cpu", "--resume")
+    assert resumed.code == 0, resumed.stderr
+    assert "policy:" in resumed.stdout
