@@ -22,7 +22,7 @@ import json
 import numpy as np
 
 from vqbet_cli import load_policy
-from vqbet_cli.envs.kitchen import TASKS
+from vqbet_cli.envs.kitchen import N_TASKS, TASKS
 from vqbet_cli.envs.kitchen_expert import task_distance
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.evaluate.metrics import kitchen_metrics
@@ -61,7 +61,8 @@ def main() -> None:
             nearest[t].append(near[t])
         episodes.append(Episode(seed=seed))
         episodes[-1].record_info(info)
-        done = [TASKS[i] for i in info["completed"]]
+        # Two tasks finishing on the last step can make a fifth; the episode counts four.
+        done = [TASKS[i] for i in info["completed"]][:N_TASKS]
         for position, task in enumerate(done, start=1):
             by_position[position][task] += 1
     counted = kitchen_metrics(episodes)  # the same counts as `vqbet eval`
