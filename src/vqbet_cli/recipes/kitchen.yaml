@@ -1,7 +1,8 @@
 # Franka Kitchen at the paper's size (VQ-BeT's hyper-parameter table): observation window 10,
 # action chunk 1, 16 codes per layer, latent 512, GPT 6 layers / 6 heads / 120 wide, beta 0.1.
-# The training budget is cut to what a 2-core CPU trains in under an hour (the paper: 1000
-# epochs at lr 5.5e-5 on a GPU). Used for zoo:kitchen.
+# The training budget is cut to what a 2-core CPU trains in about two hours, about 17 epochs
+# of the expert's 566 episodes (the paper: 1000 epochs at lr 5.5e-5 on a GPU). Meant for
+# zoo:kitchen, which is not shipped until a policy reaches 3 of 4 tasks (docs/results.md).
 tokenizer:
   chunk: 1
   layers: 2
