@@ -28,7 +28,7 @@ def build_config(
     """The run's config (or defaults), then a YAML file, then command-line overrides."""
     from vqbet_cli.config import RunConfig, from_dict, load_yaml, to_dict
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.train.runs import load_run_config, locate_data
 
     cfg = load_run_config(run) if (run / "config.yaml").exists() else RunConfig()
     merged = to_dict(cfg)
@@ -42,6 +42,10 @@ def build_config(
         merged[section].update({k: v for k, v in values.items() if v is not None})
     if data is not None:
         merged["data"] = str(data)
+    elif (located := locate_data(merged.get("data"), run)) is not None:
+        # A recorded path is relative to the folder the run trained in; from elsewhere,
+        # find it the way eval and ablate do.
+        merged["data"] = str(located)
     cfg = from_dict(RunConfig, merged)
     if not cfg.data:
         raise UsageError("no dataset: pass --data")

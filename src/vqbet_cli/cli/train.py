@@ -103,13 +103,7 @@ def run_stages(
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
-    from vqbet_cli.train.runs import (
-        POLICY,
-        TOKENIZER,
-        locate_data,
-        new_run_dir,
-        save_run_config,
-    )
+    from vqbet_cli.train.runs import POLICY, TOKENIZER, new_run_dir, save_run_config
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
     # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
@@ -121,12 +115,6 @@ def run_stages(
         err.print(f"new run: {run}", highlight=False)
     run = resolve_run(run, must_exist=needs_run)
     cfg = build_config(run, data, config, overrides)
-    if data is None:
-        # The run's recorded path is relative to the folder it trained in; from elsewhere,
-        # find it the way eval and ablate do.
-        located = locate_data(cfg.data, run)
-        if located is not None and located != Path(cfg.data):
-            cfg = dataclasses.replace(cfg, data=str(located))
     if method is not None:
         cfg = dataclasses.replace(cfg, method=method)
     chosen = get_method(cfg.method)
