@@ -18,6 +18,7 @@ from vqbet_cli.errors import UsageError
 T = TypeVar("T")
 
 OFFSET_CODES = ("sampled", "true")
+PRECISIONS = ("fp32", "bf16")  # of policy training
 
 
 @dataclass
@@ -113,6 +114,8 @@ class TrainConfig:
     # First environment seed of those evaluations: a range apart from `vqbet eval`'s default
     # (100000..), so the checkpoint is not chosen on the seeds its results are reported on.
     eval_seed: int = 200000
+    # "bf16": the forward pass's matrix products in bfloat16 (autocast); weights stay float32.
+    precision: str = "fp32"
 
     def validate(self) -> None:
         _positive(
@@ -128,6 +131,8 @@ class TrainConfig:
             raise UsageError("TrainConfig.eval_every must be >= 0 (0 turns evaluation off)")
         if self.eval_seed < 0:
             raise UsageError("TrainConfig.eval_seed must be >= 0")
+        if self.precision not in PRECISIONS:
+            raise UsageError(f"TrainConfig.precision must be fp32 or bf16, not '{self.precision}'")
 
 
 @dataclass

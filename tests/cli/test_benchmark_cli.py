@@ -21,6 +21,7 @@ def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -
     report = json.loads(result.stdout)
     assert list(report["methods"]) == ["vqbet", "bc", "bet"]  # vqbet is always the yardstick
     assert report["shapes"] == {"obs_dim": 16, "action_dim": 2, "obs_window": 3, "chunk": 1}
+    assert report["train_precision"] == "fp32"
     for row in report["methods"].values():
         for key in (
             "latency_ms_p50",
@@ -47,3 +48,16 @@ def test_benchmark_refuses_unknown_methods(cli) -> None:
     result = cli("benchmark", "--methods", "vqbet,gail")
     assert result.code == 2
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_benchmark_refuses_an_unknown_training_precision(cli) -> None:
+    result = cli("benchmark", "--policy", "zoo:blockpush", "--precision", "fp8")
+    assert result.code != 0
+    assert len(result.stderr.strip().splitlines()) == 1 and "fp8" in result.stderr
+
+
+def test_training_speed_in_bf16_is_measured() -> None:
+    from vqbet_cli.bench.measure import training_speed
+
+    row = training_speed("zoo:blockpush", "vqbet", "cpu", 1, 10, "bf16")
+    assert row["train_samples_per_s"] > 0 and row["train_peak_mb"] >= 0

@@ -20,6 +20,7 @@ import torch
 
 from vqbet_cli.evaluate.stats import latency_summary
 from vqbet_cli.models.compiled import compile_for_inference
+from vqbet_cli.train.precision import autocast
 
 WARMUP = 50
 LATENCY_CALLS = 500
@@ -109,7 +110,12 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
 
 
 def training_speed(
-    policy_path: str, method: str, device: str, threads: int | None, diffusion_steps: int
+    policy_path: str,
+    method: str,
+    device: str,
+    threads: int | None,
+    diffusion_steps: int,
+    precision: str = "fp32",
 ) -> dict[str, float]:
     """Training samples/s and the peak resident memory training adds (MB), measured in a
     fresh child process that builds the same model (on CUDA: torch's peak allocation).
@@ -120,7 +126,7 @@ def training_speed(
     import subprocess
     import sys
 
-    args = [policy_path, method, device, str(threads or 0), str(diffusion_steps)]
+    args = [policy_path, method, device, str(threads or 0), str(diffusion_steps), precision]
     done = subprocess.run(
         [sys.executable, "-m", "vqbet_cli.bench.measure", *args],
         capture_output=True,
@@ -134,7 +140,7 @@ def training_speed(
 
 
 def _measure_training_here(
-    policy_path: str, method: str, device: str, threads: int, diffusion_steps: int
+    policy_path: str, method: str, device: str, threads: int, diffusion_steps: int, precision: str
 ) -> dict[str, float]:
     from vqbet_cli.bench.subjects import subject_policy
 
@@ -143,11 +149,11 @@ def _measure_training_here(
     policy = subject_policy(policy_path, method, device, diffusion_steps)
     if policy.device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(policy.device)
-        samples_per_s = _train_steps(policy.model, policy.device)
+        samples_per_s = _train_steps(policy.model, policy.device, precision)
         peak_mb = torch.cuda.max_memory_allocated(policy.device) / 2**20
     else:
         start_kb = _resident_kb()
-        samples_per_s = _train_steps(policy.model, policy.device)
+        samples_per_s = _train_steps(policy.model, policy.device, precision)
         peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         peak_mb = max(0.0, peak_kb - start_kb) / 1024
     return {"train_samples_per_s": samples_per_s, "train_peak_mb": peak_mb}
@@ -161,7 +167,7 @@ def _resident_kb() -> float:
     return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 
 
-def _train_steps(model: torch.nn.Module, device: torch.device) -> float:
+def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -> float:
     """Samples/s of forward + backward + AdamW over random windows of the model's shapes."""
     # The policy's copy is frozen for inference; its own parameters train again here (the
     # modules inference uses beside it, such as VQ-BeT's tokenizer, stay frozen).
@@ -177,7 +183,8 @@ def _train_steps(model: torch.nn.Module, device: torch.device) -> float:
 
     def step() -> None:
         optimizer.zero_grad(set_to_none=True)
-        loss, _ = model.loss(obs, chunks)
+        with autocast(precision, device):
+            loss, _ = model.loss(obs, chunks)
         loss.backward()
         optimizer.step()
 
@@ -203,5 +210,7 @@ if __name__ == "__main__":
     import json
     import sys
 
-    path, name, dev, n_threads, steps = sys.argv[1:6]
-    print(json.dumps(_measure_training_here(path, name, dev, int(n_threads), int(steps))))
+    path, name, dev, n_threads, steps, precision = sys.argv[1:7]
+    print(
+        json.dumps(_measure_training_here(path, name, dev, int(n_threads), int(steps), precision))
+    )

@@ -15,7 +15,8 @@ observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). T
 methods are built untrained at those shapes: their speed does not depend on their weights.
 Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up);
 throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
-batches of 256 random windows, run in a child process whose added peak memory is reported.
+batches of 256 random windows (in --precision), run in a child process whose added peak
+memory is reported.
 For GPT-based methods the bare forward pass of the GPT is timed too, in blocks alternating
 with act() (gpt_forward_ms_p50).
 
@@ -38,6 +39,9 @@ def benchmark(
     diffusion_steps: int = typer.Option(
         10, "--diffusion-steps", help="DDIM steps of the diffusion policies at inference."
     ),
+    precision: str = typer.Option(
+        "fp32", "--precision", help="Training precision measured: fp32 or bf16 (autocast)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     import torch
@@ -47,6 +51,7 @@ def benchmark(
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
     from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.train.precision import check_precision
 
     names = [m.strip() for m in methods.split(",") if m.strip()]
     for name in names:
@@ -60,6 +65,7 @@ def benchmark(
             raise UsageError("--threads must be >= 1")
         torch.set_num_threads(threads)
     reference = load_policy(policy, device=device)
+    check_precision(precision, reference.device)
     results: dict[str, dict[str, Any]] = {}
     for name in names:
         err.print(f"measuring {name}", highlight=False)
@@ -72,7 +78,7 @@ def benchmark(
         row.update(inference_speed(subject))
         if "gpt_forward_ms_p50" in row:
             row["act_over_gpt_forward"] = row["latency_ms_p50"] / row["gpt_forward_ms_p50"]
-        row.update(training_speed(str(policy), name, device, threads, diffusion_steps))
+        row.update(training_speed(str(policy), name, device, threads, diffusion_steps, precision))
         results[name] = row
     base = results["vqbet"]
     for row in results.values():
@@ -88,6 +94,7 @@ def benchmark(
         "device": str(reference.device),
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
+        "train_precision": precision,
         "methods": results,
     }
     if as_json:

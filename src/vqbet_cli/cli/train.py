@@ -26,6 +26,10 @@ policy/evals.jsonl, and the best by the environment's main metric is kept in pol
 `diffusion:`). Baselines have no tokenizer: --stage gpt and all train their policy, --stage
 vq is refused.
 
+--precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
+optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
+Ampere or newer GPUs. The tokenizer always trains and encodes in float32.
+
 Example: vqbet train --stage all --data pusht.zarr --run runs/pusht --steps 20000"""
 
 
@@ -55,6 +59,9 @@ def train(
     eval_seed: int = typer.Option(
         None, "--eval-seed", help="First environment seed of the evaluations (default 200000)."
     ),
+    precision: str = typer.Option(
+        None, "--precision", help="fp32, or bf16 for mixed precision (default: config's)."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
     from vqbet_cli.errors import UsageError
@@ -80,6 +87,7 @@ def train(
             "eval_every": eval_every,
             "eval_episodes": eval_episodes,
             "eval_seed": eval_seed,
+            "precision": precision,
         },
     )
 

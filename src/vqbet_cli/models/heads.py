@@ -11,7 +11,8 @@ from vqbet_cli.models.tokenizer import combination_index
 
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -> torch.Tensor:
     """Mean of -(1 - p_t)^gamma log p_t over rows of logits (N, K) with targets (N,)."""
-    log_p = F.log_softmax(logits, dim=-1).gather(1, target[:, None]).squeeze(1)
+    # float32 whatever the autocast: the loss of a bf16 forward pass is summed in full precision.
+    log_p = F.log_softmax(logits.float(), dim=-1).gather(1, target[:, None]).squeeze(1)
     return (-((1 - log_p.exp()) ** gamma) * log_p).mean()
 
 

@@ -63,14 +63,18 @@ class ActionTokenizer(nn.Module):
     @torch.no_grad()
     def encode(self, chunks: torch.Tensor) -> torch.Tensor:
         """Codes (..., N_q) of chunks (..., n, A) in environment units."""
-        flat = self._flat(chunks)
-        shape = flat.shape[:-1]
-        _, codes, _ = self.rvq(self.encoder(flat.reshape(-1, flat.shape[-1])), update=False)
+        # Always in full precision: under a policy's bf16 autocast, rounded distances would
+        # give some chunks other codes than the tokenizer's own.
+        with torch.autocast(chunks.device.type, enabled=False):
+            flat = self._flat(chunks)
+            shape = flat.shape[:-1]
+            _, codes, _ = self.rvq(self.encoder(flat.reshape(-1, flat.shape[-1])), update=False)
         return codes.reshape(*shape, -1)
 
     def decode(self, codes: torch.Tensor) -> torch.Tensor:
         """Normalised flat chunks (..., n*A) decoded from codes (..., N_q)."""
-        return self.decoder(self.rvq.decode_codes(codes))
+        with torch.autocast(codes.device.type, enabled=False):
+            return self.decoder(self.rvq.decode_codes(codes))
 
     def to_actions(self, flat_norm: torch.Tensor) -> torch.Tensor:
         """Normalised flat chunks (..., n*A) -> chunks (..., n, A) in environment units."""

@@ -50,6 +50,7 @@ from vqbet_cli.train.data import (
     step_windows,
 )
 from vqbet_cli.train.loop import LoopResult, train_loop
+from vqbet_cli.train.precision import autocast, check_precision
 from vqbet_cli.train.runs import (
     POLICY,
     TOKENIZER,
@@ -368,6 +369,7 @@ def train_policy(
     obs_idx, act_idx = policy_indices(demos.episode_ends, windows, mcfg.obs_window, chunk)
     fit = fit_data(demos, train_eps, chunk)
     dev = resolve_device(device)
+    check_precision(tcfg.precision, dev)
     torch.manual_seed(tcfg.seed)
     model = method.build(mcfg, demos.obs_dim, demos.action_dim, fit, tok)
     model.to(dev)
@@ -386,7 +388,8 @@ def train_policy(
 
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         idx = idx.to(dev)
-        return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
+        with autocast(tcfg.precision, dev):
+            return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
 
     def save_best(best: torch.nn.Module, at_step: int, record: dict[str, Any]) -> None:
         write_step_policy(run, at_step, out / BEST, best, demos, tok_hash, cfg, record)
