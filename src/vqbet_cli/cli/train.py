@@ -134,6 +134,12 @@ def run_stages(
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg.data)
+    if stage in ("gpt", "all"):
+        from vqbet_cli.train.precision import check_precision
+        from vqbet_cli.train.stages import resolve_device
+
+        # Refused before the tokenizer trains, not after.
+        check_precision(cfg.train.precision, resolve_device(device))
     if not resume:
         if tokenizer_stage:
             ensure_writable_target(run / TOKENIZER / "manifest.json", force)
