@@ -29,8 +29,8 @@ def check_precision(precision: str, device: torch.device) -> None:
 
 
 def autocast(precision: str, device: torch.device) -> AbstractContextManager[object]:
-    """The context one training step's forward pass runs in."""
-    check_precision(precision, device)
+    """The context one training step's forward pass runs in (checked once before training
+    by `check_precision`, not at every step)."""
     if precision == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device.type, dtype=torch.bfloat16)
