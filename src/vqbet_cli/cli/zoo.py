@@ -48,19 +48,25 @@ def list_models(as_json: bool = typer.Option(False, "--json", help="Print JSON."
     out.print(table)
 
 
-# The metrics that sum a model up, per environment, in the order shown.
-HEADLINE_METRICS = ("final_coverage", "p1", "p2")
+# The metrics that sum a model up, per environment, in the order shown: Kitchen's p1/p2
+# count tasks, not blocks, and its quality is the mean number of tasks and all four (p4).
+HEADLINE_METRICS: dict[str, tuple[str, ...]] = {"kitchen": ("tasks_mean", "p4")}
+DEFAULT_HEADLINE_METRICS = ("final_coverage", "p1", "p2")
+# The key each environment's eval gives the entropy of its behaviour modes under.
+ENTROPY_KEYS = ("mode_entropy_bits", "entropy_bits")
 
 
 def _headline(card: dict[str, Any]) -> str:
     evaluation = card.get("eval", {})
+    keys = HEADLINE_METRICS.get(card.get("env", ""), DEFAULT_HEADLINE_METRICS)
     shown = [
         f"{key} {evaluation[key]['mean']:.3f}"
-        for key in HEADLINE_METRICS
+        for key in keys
         if isinstance(evaluation.get(key), dict)
     ]
-    if "mode_entropy_bits" in evaluation:
-        shown.append(f"entropy {evaluation['mode_entropy_bits']:.2f} bits")
+    entropy_key = next((key for key in ENTROPY_KEYS if key in evaluation), None)
+    if entropy_key is not None:
+        shown.append(f"entropy {evaluation[entropy_key]:.2f} bits")
     return ", ".join(shown) or "-"
 
 
