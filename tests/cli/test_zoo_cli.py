@@ -27,8 +27,9 @@ def test_headline_of_a_blockpush_card_keeps_its_block_metrics() -> None:
         "env": "blockpush",
         "eval": {"p1": _interval(0.9), "p2": _interval(0.8), "mode_entropy_bits": 1.9},
     }
-    assert _headline(card) == "p1 0.900, p2 0.800, entropy 1.90 bits"
+    assert _headline(card) == "p2 0.800, p1 0.900, entropy 1.90 bits"
 
 
-def test_headline_without_metrics_is_a_dash() -> None:
+def test_headline_without_metrics_or_a_known_env_is_a_dash() -> None:
     assert _headline({"env": "pusht", "eval": {}}) == "-"
+    assert _headline({"env": "nowhere", "eval": {"p1": _interval(0.5)}}) == "-"

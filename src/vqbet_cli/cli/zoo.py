@@ -48,25 +48,20 @@ def list_models(as_json: bool = typer.Option(False, "--json", help="Print JSON."
     out.print(table)
 
 
-# The metrics that sum a model up, per environment, in the order shown: Kitchen's p1/p2
-# count tasks, not blocks, and its quality is the mean number of tasks and all four (p4).
-HEADLINE_METRICS: dict[str, tuple[str, ...]] = {"kitchen": ("tasks_mean", "p4")}
-DEFAULT_HEADLINE_METRICS = ("final_coverage", "p1", "p2")
-# The key each environment's eval gives the entropy of its behaviour modes under.
-ENTROPY_KEYS = ("mode_entropy_bits", "entropy_bits")
-
-
 def _headline(card: dict[str, Any]) -> str:
+    """The card's evaluation in its environment's headline metrics (the registry's, the
+    ones `vqbet ablate` compares by): means of intervals, entropies in bits."""
+    from vqbet_cli.envs.registry import ENVS
+
+    spec = ENVS.get(card.get("env", ""))
     evaluation = card.get("eval", {})
-    keys = HEADLINE_METRICS.get(card.get("env", ""), DEFAULT_HEADLINE_METRICS)
-    shown = [
-        f"{key} {evaluation[key]['mean']:.3f}"
-        for key in keys
-        if isinstance(evaluation.get(key), dict)
-    ]
-    entropy_key = next((key for key in ENTROPY_KEYS if key in evaluation), None)
-    if entropy_key is not None:
-        shown.append(f"entropy {evaluation[entropy_key]:.2f} bits")
+    shown = []
+    for key in spec.headline if spec is not None else ():
+        value = evaluation.get(key)
+        if isinstance(value, dict) and "mean" in value:
+            shown.append(f"{key} {value['mean']:.3f}")
+        elif key.endswith("entropy_bits") and isinstance(value, (int, float)):
+            shown.append(f"entropy {value:.2f} bits")
     return ", ".join(shown) or "-"
 
 
