@@ -52,16 +52,18 @@ def _headline(card: dict[str, Any]) -> str:
     """The card's evaluation in its environment's headline metrics (the registry's, the
     ones `vqbet ablate` compares by): means of intervals, entropies in bits."""
     from vqbet_cli.envs.registry import ENVS
+    from vqbet_cli.evaluate.stats import metric_mean
 
     spec = ENVS.get(card.get("env", ""))
     evaluation = card.get("eval", {})
     shown = []
     for key in spec.headline if spec is not None else ():
-        value = evaluation.get(key)
-        if isinstance(value, dict) and "mean" in value:
-            shown.append(f"{key} {value['mean']:.3f}")
-        elif key.endswith("entropy_bits") and isinstance(value, (int, float)):
+        if (value := metric_mean(evaluation.get(key))) is None:
+            continue
+        if key.endswith("entropy_bits"):
             shown.append(f"entropy {value:.2f} bits")
+        else:
+            shown.append(f"{key} {value:.3f}")
     return ", ".join(shown) or "-"
 
 
