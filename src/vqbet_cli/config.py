@@ -76,7 +76,9 @@ class PolicyConfig:
     offset_weight: float = 10.0
     # Which codes the offset is learnt for: "sampled" from the predicted code distributions (the
     # paper's L_offset, so the offset learns to repair the codes the policy will pick), or the
-    # "true" codes of the target chunk.
+    # "true" codes of the target chunk. Where episodes share one start state (Kitchen), a
+    # window that cannot tell the modes apart makes the sampled-code offset move every draw
+    # to one compromise action; "true" keeps the drawn mode (docs/results.md).
     offset_codes: str = "sampled"
     focal_gamma: float = 2.0
     autoregressive: bool = False  # secondary codes conditioned on the primary
