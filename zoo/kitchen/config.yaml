@@ -1,0 +1,69 @@
+data: runs/data/kitchen-1132.zarr
+tokenizer:
+  chunk: 1
+  layers: 2
+  codebook_size: 32
+  latent_dim: 512
+  hidden_dim: 128
+  ema_decay: 0.8
+  commitment_weight: 1.0
+  kmeans_init: true
+  dead_code_threshold: 0.001
+  steps: 3000
+  batch_size: 1024
+  lr: 0.003
+  weight_decay: 0.0001
+  holdout_fraction: 0.05
+  seed: 0
+policy:
+  obs_window: 10
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  dropout: 0.0
+  beta: 0.1
+  primary_weight: 1.0
+  offset_weight: 10.0
+  offset_codes: 'true'
+  focal_gamma: 2.0
+  autoregressive: true
+  offset: true
+  head_hidden: 256
+train:
+  steps: 10000
+  batch_size: 256
+  lr: 0.0003
+  weight_decay: 0.0002
+  warmup_steps: 500
+  grad_clip: 1.0
+  checkpoint_every: 1000
+  keep_checkpoints: 2
+  log_every: 50
+  holdout_fraction: 0.0
+  seed: 0
+  eval_every: 5000
+  eval_episodes: 20
+  eval_seed: 200000
+  precision: fp32
+method: vqbet
+bc:
+  obs_window: 5
+  chunk: 5
+  hidden: 512
+  layers: 3
+  dropout: 0.1
+bet:
+  obs_window: 5
+  chunk: 5
+  bins: 24
+  kmeans_iters: 100
+  kmeans_seed: 0
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  dropout: 0.1
+  head_hidden: 256
+  focal_gamma: 2.0
+  offset_weight: 10.0
+diffusion: {}
+data_fraction: 1.0
