@@ -10,27 +10,38 @@ import pytest
 from vqbet_cli.models.policy import zoo_root
 
 
-@pytest.fixture(scope="module")
-def pusht_zoo():
-    folder = zoo_root() / "pusht"
+def shipped(name: str):
+    folder = zoo_root() / name
     if not (folder / "policy").is_dir():
-        pytest.fail(f"zoo:pusht is missing from {folder}")
+        pytest.fail(f"zoo:{name} is missing from {folder}")
     return folder
 
 
-def test_zoo_pusht_loads_and_acts_in_pixels(pusht_zoo) -> None:
+def act_in_env(name: str, steps: int = 5):
+    """The zoo model's actions for its first steps of its environment, seed 100000."""
     import vqbet_cli
     from vqbet_cli.envs import make_env
 
-    policy = vqbet_cli.load_policy("zoo:pusht")
-    assert (policy.env, policy.obs_dim, policy.action_dim, policy.chunk) == ("pusht", 20, 2, 5)
-    env = make_env("pusht")
+    policy = vqbet_cli.load_policy(f"zoo:{name}")
+    env = make_env(policy.env)
     obs, _ = env.reset(seed=100000)
     policy.reset()
-    for _ in range(5):
-        action = policy.act(obs)
-        assert action.shape == (2,) and np.all((action > -50) & (action < 560))
-        obs, *_ = env.step(action)
+    actions = []
+    for _ in range(steps):
+        actions.append(policy.act(obs))
+        obs, *_ = env.step(actions[-1])
+    return policy, np.stack(actions)
+
+
+@pytest.fixture(scope="module")
+def pusht_zoo():
+    return shipped("pusht")
+
+
+def test_zoo_pusht_loads_and_acts_in_pixels(pusht_zoo) -> None:
+    policy, actions = act_in_env("pusht")
+    assert (policy.env, policy.obs_dim, policy.action_dim, policy.chunk) == ("pusht", 20, 2, 5)
+    assert actions.shape == (5, 2) and np.all((actions > -50) & (actions < 560))
 
 
 def test_zoo_pusht_card_names_its_commands_and_evaluations(pusht_zoo) -> None:
@@ -43,25 +54,13 @@ def test_zoo_pusht_card_names_its_commands_and_evaluations(pusht_zoo) -> None:
 
 @pytest.fixture(scope="module")
 def kitchen_zoo():
-    folder = zoo_root() / "kitchen"
-    if not (folder / "policy").is_dir():
-        pytest.fail(f"zoo:kitchen is missing from {folder}")
-    return folder
+    return shipped("kitchen")
 
 
 def test_zoo_kitchen_loads_and_acts_in_joint_velocities(kitchen_zoo) -> None:
-    import vqbet_cli
-    from vqbet_cli.envs import make_env
-
-    policy = vqbet_cli.load_policy("zoo:kitchen")
+    policy, actions = act_in_env("kitchen")
     assert (policy.env, policy.obs_dim, policy.action_dim, policy.chunk) == ("kitchen", 30, 9, 1)
-    env = make_env("kitchen")
-    obs, _ = env.reset(seed=100000)
-    policy.reset()
-    for _ in range(5):
-        action = policy.act(obs)
-        assert action.shape == (9,) and np.all(np.abs(action) <= 1.5)
-        obs, *_ = env.step(action)
+    assert actions.shape == (5, 9) and np.all(np.abs(actions) <= 1.5)
 
 
 def test_zoo_kitchen_card_names_its_commands_and_evaluation(kitchen_zoo) -> None:
