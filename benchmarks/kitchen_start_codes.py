@@ -39,6 +39,7 @@ import torch
 import torch.nn.functional as F
 
 from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.data.windows import window_step_indices
 from vqbet_cli.envs.kitchen import ORDERS, TASKS
 from vqbet_cli.train.data import chunk_indices, load_demonstrations
 from vqbet_cli.train.stages import load_checkpoint_model, load_policy_folder, run_tokenizer
@@ -48,13 +49,6 @@ def first_tasks(data: str) -> np.ndarray:
     """Each episode's first task (an index into TASKS), from its recorded order."""
     with EpisodeStore.open(data) as store:
         return np.array([ORDERS[int(m)][0] for m in store.meta("mode")])
-
-
-def window_indices(starts: np.ndarray, step: int, length: int) -> np.ndarray:
-    """Global indices (E, length) of the window ending at `step` of each episode, its first
-    observation repeated before the start (as `Policy` pads it)."""
-    offsets = np.clip(np.arange(step - length + 1, step + 1), 0, None)
-    return starts[:, None] + offsets[None]
 
 
 def task_shares(tasks: np.ndarray) -> dict[str, float]:
@@ -124,7 +118,10 @@ def main() -> None:
         rows["collision_share"].append(float((same & cross_task).sum() / cross_task.sum()))
         if model is None:
             continue
-        windows = torch.from_numpy(demos.obs[window_indices(starts, step, model.obs_window)])
+        # The window ending at `step`, its first observation repeated before the start.
+        ends_at_step = np.stack([episodes, np.full(len(starts), step - model.obs_window + 1)], 1)
+        window_rows = window_step_indices(demos.episode_ends, ends_at_step, model.obs_window)
+        windows = torch.from_numpy(demos.obs[window_rows])
         with torch.no_grad():
             logits = model.code_heads.logits(model.features(windows)[:, -1], codes)
         own = [
