@@ -14,8 +14,11 @@ from vqbet_cli.errors import NotAvailableError
 from vqbet_cli.evaluate.plots import (
     DPI,
     INCOMPLETE_COLOR,
+    OTHER_COLOR,
+    OTHER_LABEL,
     PALETTE,
     Trajectory,
+    fold_rare_outcomes,
     label_colors,
     pusht_pose_from_keypoints,
     write_eval_plots,
@@ -91,13 +94,78 @@ def test_no_comparison_without_data(tmp_path: Path) -> None:
 
 def test_label_colors_are_deterministic() -> None:
     colors = label_colors(["b", None, "a", "c", "a"])
-    assert colors == {"a": PALETTE[0], "b": PALETTE[1], "c": PALETTE[2], None: INCOMPLETE_COLOR}
+    assert colors == {
+        "a": PALETTE[0],
+        "b": PALETTE[1],
+        "c": PALETTE[2],
+        OTHER_LABEL: OTHER_COLOR,
+        None: INCOMPLETE_COLOR,
+    }
     # Input order and repeats do not matter; only the set of labels does.
     assert label_colors(["c", "a", "b"]) == colors
-    assert INCOMPLETE_COLOR not in PALETTE
+    assert INCOMPLETE_COLOR not in PALETTE and OTHER_COLOR not in PALETTE
     assert len(set(PALETTE)) == len(PALETTE)
     many = label_colors([f"label {i:02d}" for i in range(len(PALETTE) + 2)])
     assert many["label 00"] == many[f"label {len(PALETTE):02d}"] == PALETTE[0]
+
+
+def test_rare_outcomes_are_folded_into_one_label_counted_over_both_groups() -> None:
+    obs = np.zeros((2, 20))
+    # Outcome i is seen i + 1 times in the policy's episodes; "x" once there, 20 times in data.
+    policy = [Trajectory(obs, f"o{i:02d}") for i in range(12) for _ in range(i + 1)]
+    policy += [Trajectory(obs, "x"), Trajectory(obs, None)]
+    data = [Trajectory(obs, "x") for _ in range(20)]
+    folded_policy, folded_data = fold_rare_outcomes([policy, data], keep=4)
+    assert [t.outcome for t in folded_data] == ["x"] * 20
+    kept = {t.outcome for t in folded_policy}
+    assert kept == {"x", "o11", "o10", "o09", OTHER_LABEL, None}
+    assert sum(t.outcome == OTHER_LABEL for t in folded_policy) == sum(range(1, 10))
+    assert all(a.obs is b.obs for a, b in zip(policy, folded_policy, strict=True))
+    # Few enough outcomes are left as they are.
+    assert fold_rare_outcomes([policy], keep=13) == [policy]
+
+
+def test_too_many_task_orders_are_drawn_by_their_first_task() -> None:
+    obs = np.zeros((2, 30))
+    orders = ["a > b > c", "a > c > b", "b > a > c", "b > c > a", "c > a > b", None]
+    (folded,) = fold_rare_outcomes([[Trajectory(obs, o) for o in orders]], keep=3)
+    assert [t.outcome for t in folded] == [
+        "a > ...",
+        "a > ...",
+        "b > ...",
+        "b > ...",
+        "c > ...",
+        None,
+    ]
+    # More first tasks than colours: the rarest first tasks are folded too.
+    (folded,) = fold_rare_outcomes([[Trajectory(obs, o) for o in orders]], keep=2)
+    assert [t.outcome for t in folded] == [
+        "a > ...",
+        "a > ...",
+        "b > ...",
+        "b > ...",
+        OTHER_LABEL,
+        None,
+    ]
+
+
+def test_hundreds_of_outcomes_plot_without_layout_warnings(tmp_path: Path) -> None:
+    import warnings
+    from itertools import permutations
+
+    # Kitchen-like task orders: 200 or more distinct labels made the legend squeeze the axes
+    # to nothing before rare outcomes were folded.
+    tasks = ["microwave", "kettle", "light switch", "slide cabinet", "hinge cabinet", "burner"]
+    orders = [" > ".join(p) for p in permutations(tasks, 4)]  # 360
+    rng = np.random.default_rng(0)
+    policy = [Trajectory(rng.normal(size=(20, 30)), order) for order in orders]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = write_eval_plots("kitchen", policy, policy, [0.5] * 360, "tasks", tmp_path)
+    # Drawn by first task: six colours, nothing left over for OTHER_LABEL.
+    pixels = np.asarray(read_png(paths[0]).convert("RGB"))
+    assert all(_has_color(pixels, color) for color in PALETTE[:6])
+    assert not _has_color(pixels, OTHER_COLOR)
 
 
 def _has_color(pixels: np.ndarray, hex_color: str, tolerance: int = 12) -> bool:

@@ -41,6 +41,11 @@ PALETTE = (
 )
 INCOMPLETE_COLOR = "#9a9a9a"
 INCOMPLETE_LABEL = "incomplete"
+# Beyond this many distinct outcomes (Kitchen's task orders run to dozens) colours repeat and
+# the legend outgrows the figure, so the rarer ones are drawn together as one.
+MAX_OUTCOME_LABELS = len(PALETTE) - 1
+OTHER_LABEL = "other outcomes"
+OTHER_COLOR = "#bcbd22"  # olive: outside PALETTE and unlike the incomplete grey
 
 DPI = 90
 PANEL_INCHES = 4.5
@@ -57,13 +62,48 @@ class Trajectory:
 
 def label_colors(labels: Iterable[str | None]) -> dict[str | None, str]:
     """A colour per label: sorted labels take PALETTE in order (cycling past its end);
-    None (did not complete) is always INCOMPLETE_COLOR."""
-    names = sorted({label for label in labels if label is not None})
+    OTHER_LABEL is always OTHER_COLOR and None (did not complete) INCOMPLETE_COLOR."""
+    names = sorted({label for label in labels if label is not None and label != OTHER_LABEL})
     colors: dict[str | None, str] = {
         name: PALETTE[i % len(PALETTE)] for i, name in enumerate(names)
     }
+    colors[OTHER_LABEL] = OTHER_COLOR
     colors[None] = INCOMPLETE_COLOR
     return colors
+
+
+ORDER_SEPARATOR = " > "  # outcome labels that are sequences (Kitchen's task orders)
+
+
+def fold_rare_outcomes(
+    groups: Sequence[Sequence[Trajectory]], keep: int = MAX_OUTCOME_LABELS
+) -> list[list[Trajectory]]:
+    """The same episodes, with at most `keep` outcome labels besides OTHER_LABEL and None.
+
+    Too many sequence labels ("a > b > c") are first shortened to their first step ("a > ..."),
+    which says most about the mode chosen; what is still too many keeps its `keep` most
+    frequent labels (counted over every group, ties broken by name) and calls the rest
+    OTHER_LABEL. Incomplete episodes stay None."""
+    labels = {e.outcome for group in groups for e in group if e.outcome is not None}
+    if len(labels) <= keep:
+        return [list(group) for group in groups]
+    if all(ORDER_SEPARATOR in label for label in labels):
+        rename = {label: label.split(ORDER_SEPARATOR)[0] + " > ..." for label in labels}
+    else:
+        rename = {label: label for label in labels}
+    counts: dict[str, int] = {}
+    for group in groups:
+        for episode in group:
+            if episode.outcome is not None:
+                name = rename[episode.outcome]
+                counts[name] = counts.get(name, 0) + 1
+    kept = set(sorted(counts, key=lambda name: (-counts[name], name))[:keep])
+    for label, name in rename.items():
+        rename[label] = name if name in kept else OTHER_LABEL
+    return [
+        [e if e.outcome is None else Trajectory(e.obs, rename[e.outcome]) for e in group]
+        for group in groups
+    ]
 
 
 def write_eval_plots(
@@ -78,7 +118,7 @@ def write_eval_plots(
     into `folder`; return their paths in that order."""
     _require_matplotlib()
     folder = Path(folder)
-    data = list(data or [])
+    policy, data = fold_rare_outcomes([policy, list(data or [])])
     colors = label_colors([t.outcome for t in [*policy, *data]])
     paths = [folder / TRAJECTORIES_PNG]
     _save(_trajectories_figure(env_name, policy, colors), paths[-1])
@@ -192,7 +232,8 @@ def _legend(
     from matplotlib.lines import Line2D
 
     handles, names = [], []
-    for label in [*sorted(k for k in colors if k is not None), None]:
+    named = sorted(k for k in colors if k is not None and k != OTHER_LABEL)
+    for label in [*named, OTHER_LABEL, None]:
         if label not in counts:
             continue
         name = INCOMPLETE_LABEL if label is None else label
@@ -204,7 +245,16 @@ def _legend(
         handles.append(Line2D([], [], color="#444444", linewidth=0.8, linestyle="--"))
         names.append("blocks")
     if handles:
-        fig.legend(handles, names, loc="outside lower center", ncols=min(3, len(handles)))
+        fig.legend(handles, names, loc="outside lower center", ncols=_legend_columns(fig, names))
+
+
+def _legend_columns(fig: Any, names: Sequence[str]) -> int:
+    """Up to 3 columns, as many as fit the figure's width at the legend's font size."""
+    chars_per_inch = 72.0 / (0.6 * (FONT_SIZE - 1))  # an average glyph is ~0.6 em wide
+    # Each entry also holds its line handle and padding, about 6 characters.
+    per_entry = max(len(name) for name in names) + 6
+    fitting = int(fig.get_figwidth() * chars_per_inch // per_entry)
+    return max(1, min(3, len(names), fitting))
 
 
 def _draw_scene(
