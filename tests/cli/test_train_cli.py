@@ -371,3 +371,30 @@ def test_a_run_resumes_from_another_folder(
     resumed = cli("train", "--stage", "gpt", "--run", run, "--device", "cpu", "--resume")
     assert resumed.code == 0, resumed.stderr
     assert "policy:" in resumed.stdout
+
+
+def test_training_warns_when_episodes_share_one_start_and_offsets_use_sampled_codes(
+    cli, tmp_path: Path
+) -> None:
+    import numpy as np
+
+    from vqbet_cli.data.store import EpisodeStore
+
+    rng = np.random.default_rng(0)
+    data = tmp_path / "one-start.zarr"
+    with EpisodeStore.create(
+        data, env="pusht", fps=10, obs_keys=["obs"], action_keys=["action"]
+    ) as store:
+        for _ in range(6):
+            steps = np.vstack([np.zeros((1, 2)), rng.normal(0, 5, (24, 2))])
+            actions = (256 + np.cumsum(steps, axis=0)).astype(np.float32)
+            store.append_episode({"obs": np.tile(actions, 10), "action": actions})
+    config = tmp_path / "tiny.yaml"
+    config.write_text(TINY_CONFIG)
+    result = cli("train", "--data", data, "--run", tmp_path / "a", "--config", config)
+    assert result.code == 0, result.stderr
+    assert "warning: the episodes start from one state" in result.stderr
+    config.write_text(TINY_CONFIG.replace("policy:\n", 'policy:\n  offset_codes: "true"\n'))
+    result = cli("train", "--data", data, "--run", tmp_path / "b", "--config", config)
+    assert result.code == 0, result.stderr
+    assert "start from one state" not in result.stderr

@@ -364,6 +364,10 @@ def train_policy(
         evaluation_env(demos.env)  # refused now rather than at the first evaluation
     pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
     train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
+    if (warning := _config_warning(demos, train_eps, mcfg)) is not None:
+        from vqbet_cli.console import err
+
+        err.print(warning, highlight=False)
     windows = step_windows(demos.episode_ends, train_eps)
     chunk = method_chunk(method, mcfg, tok)
     obs_idx, act_idx = policy_indices(demos.episode_ends, windows, mcfg.obs_window, chunk)
@@ -445,6 +449,15 @@ def train_policy(
             policy_hash=policy_hash,
         )
     return metrics
+
+
+def _config_warning(demos: Demonstrations, episodes: np.ndarray, mcfg: Any) -> str | None:
+    """The data-dependent warning for a VQ-BeT policy config, if any (baselines have none)."""
+    from vqbet_cli.train.advice import shared_start_warning
+
+    if not hasattr(mcfg, "offset_codes"):
+        return None
+    return shared_start_warning(demos, episodes, mcfg.offset, mcfg.offset_codes)
 
 
 def weight_average(model: torch.nn.Module, mcfg: Any) -> WeightAverage | None:
