@@ -5,7 +5,8 @@ so no GUI backend is ever touched and pyplot's global state stays as the caller 
 Images are small on purpose (about 400 px a panel) so they can be committed as docs.
 
 Colours follow outcome labels: sorted labels take a fixed palette in order, and one
-mapping is built per call so a label has the same colour in every image of that call.
+mapping is built per call so a label has the same colour in every image of that call. Too
+many outcomes are first folded (`fold_rare_outcomes`) so that colours stay distinct.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ PALETTE = (
 )
 INCOMPLETE_COLOR = "#9a9a9a"
 INCOMPLETE_LABEL = "incomplete"
-# Beyond this many distinct outcomes (Kitchen's task orders run to dozens) colours repeat and
+# Beyond this many distinct outcomes (Kitchen's task orders run to hundreds) colours repeat and
 # the legend outgrows the figure, so the rarer ones are drawn together as one.
 MAX_OUTCOME_LABELS = len(PALETTE) - 1
 OTHER_LABEL = "other outcomes"
