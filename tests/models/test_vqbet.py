@@ -55,3 +55,20 @@ def test_offset_codes_follow_the_predicted_distribution(autoregressive: bool) ->
 def test_unknown_offset_codes_are_refused() -> None:
     with pytest.raises(UsageError, match="offset_codes"):
         PolicyConfig(offset_codes="predicted").validate()
+
+
+def test_training_decodes_through_a_table_of_every_code_combination() -> None:
+    model = _model("sampled")  # 4 codes x 2 layers: 16 combinations, fewer than 18 rows
+    tok = model.tokenizer
+    codes = torch.randint(0, 4, (18, 2), generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(model._decode_frozen(codes), tok.decode(codes))
+    table = model.__dict__["_decoded"]
+    assert table.shape == (16, tok.cfg.chunk * tok.action_dim) and not table.requires_grad
+    assert not any("decoded" in key for key in model.state_dict())
+    # Rebuilt where the decoder moves to another precision.
+    tok.double()
+    assert model._decode_frozen(codes).dtype == torch.float64
+    # Fewer rows than combinations: decoded directly, no table needed.
+    fresh = _model("sampled")
+    torch.testing.assert_close(fresh._decode_frozen(codes[:3]), fresh.tokenizer.decode(codes[:3]))
+    assert "_decoded" not in fresh.__dict__

@@ -33,12 +33,6 @@ def sampling_module(model: VQBeT) -> nn.Module:
     return FusedSampling(model)
 
 
-def _all_combinations(codebook_size: int, layers: int, device: torch.device) -> torch.Tensor:
-    """(K^L, L) every code combination, in the flat order of `combination_index`."""
-    grids = torch.meshgrid(*[torch.arange(codebook_size, device=device)] * layers, indexing="ij")
-    return torch.stack([g.reshape(-1) for g in grids], dim=1)
-
-
 class GeneralSampling(nn.Module):
     """The model's own heads and sampling, with the decoder replaced by a table lookup."""
 
@@ -51,9 +45,7 @@ class GeneralSampling(nn.Module):
         # a prediction looks its one up instead of running the decoder.
         k, layers = model.tokenizer.cfg.codebook_size, model.tokenizer.cfg.layers
         device = model.obs_normalizer.mean.device
-        with torch.no_grad():
-            table = model.tokenizer.decode(_all_combinations(k, layers, device))
-        self.register_buffer("decoded", table)
+        self.register_buffer("decoded", model.tokenizer.decoded_table(device))
         self.register_buffer("place", k ** torch.arange(layers - 1, -1, -1, device=device))
         allowed = model.allowed_codes
         self.register_buffer("allowed", None if allowed is None else allowed.to(device))
@@ -103,7 +95,7 @@ class FusedSampling(nn.Module):
             self.register_buffer("b2", torch.stack([m[2].bias for m in mlps])[:, None])
             self.register_buffer("w3", torch.stack([m[4].weight.t() for m in heads]))
             self.register_buffer("b3", torch.stack([m[4].bias for m in heads])[:, None])
-            decoded = tok.decode(_all_combinations(k, layers, device))
+            decoded = tok.decoded_table(device)
             self.register_buffer("decoded", decoded * std + mean)
             if offset is not None:
                 # Offsets are added to normalised chunks: in action units they scale by std.

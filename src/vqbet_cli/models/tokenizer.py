@@ -76,6 +76,20 @@ class ActionTokenizer(nn.Module):
         with torch.autocast(codes.device.type, enabled=False):
             return self.decoder(self.rvq.decode_codes(codes))
 
+    def decoder_weight(self) -> torch.Tensor:
+        """A decoder parameter: where, and in which precision, the decoder runs."""
+        return next(self.decoder.parameters())
+
+    @torch.no_grad()
+    def decoded_table(self, device: torch.device | str | None = None) -> torch.Tensor:
+        """Normalised flat chunks (K^N_q, n*A) of every code combination, row
+        `combination_index(codes)`: with the tokenizer frozen, a lookup in it replaces the
+        decoder for any number of rows. `device`: where the codes are (default: the
+        decoder's)."""
+        device = self.decoder_weight().device if device is None else torch.device(device)
+        k, layers = self.cfg.codebook_size, self.cfg.layers
+        return self.decode(all_combinations(k, layers, device))
+
     def to_actions(self, flat_norm: torch.Tensor) -> torch.Tensor:
         """Normalised flat chunks (..., n*A) -> chunks (..., n, A) in environment units."""
         chunk = flat_norm.reshape(*flat_norm.shape[:-1], self.cfg.chunk, self.action_dim)
@@ -100,6 +114,12 @@ class ActionTokenizer(nn.Module):
                 "(trained before dead-code masking); retrain it to mask dead codes"
             )
         return self.combo_counts > 0
+
+
+def all_combinations(codebook_size: int, layers: int, device: torch.device) -> torch.Tensor:
+    """(K^L, L) every code combination, in the flat order of `combination_index`."""
+    grids = torch.meshgrid(*[torch.arange(codebook_size, device=device)] * layers, indexing="ij")
+    return torch.stack([g.reshape(-1) for g in grids], dim=1)
 
 
 def combination_index(codes: torch.Tensor, codebook_size: int) -> torch.Tensor:

@@ -12,7 +12,7 @@ from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
 from vqbet_cli.models.interface import WindowChunkModel
 from vqbet_cli.models.normalize import Normalizer
 from vqbet_cli.models.sampling_graph import sampling_module
-from vqbet_cli.models.tokenizer import ActionTokenizer
+from vqbet_cli.models.tokenizer import ActionTokenizer, combination_index
 
 
 class VQBeT(WindowChunkModel):
@@ -94,12 +94,12 @@ class VQBeT(WindowChunkModel):
         metrics = {f"code{i}_focal": float(v.detach()) for i, v in enumerate(code_losses)}
         with torch.no_grad():
             metrics["code0_acc"] = float((logits[0].argmax(-1) == codes[:, 0]).float().mean())
-            decoded = tok.decode(codes)  # normalised flat chunks from the true codes
+            decoded = self._decode_frozen(codes)  # normalised flat chunks from the true codes
         target = tok.normalizer(target_chunks).flatten(1)
         if self.offset_head is not None:
             offset_codes = codes if self.cfg.offset_codes == "true" else self._sample(feats, logits)
             with torch.no_grad():
-                base = decoded if offset_codes is codes else tok.decode(offset_codes)
+                base = decoded if offset_codes is codes else self._decode_frozen(offset_codes)
             offset = self.offset_head(feats, offset_codes)
             offset_loss = F.l1_loss(base + offset, target)
             loss = loss + self.cfg.offset_weight * offset_loss
@@ -107,6 +107,22 @@ class VQBeT(WindowChunkModel):
         metrics["vq_l1"] = float(F.l1_loss(decoded, target))
         metrics["loss"] = float(loss.detach())
         return loss, metrics
+
+    @torch.no_grad()
+    def _decode_frozen(self, codes: torch.Tensor) -> torch.Tensor:
+        """tok.decode(codes), looked up in the decoded chunks of every code combination where
+        there are fewer combinations than rows: the tokenizer is frozen, so the table is
+        computed once instead of a decoder pass over every row at every step."""
+        tok = self.tokenizer
+        k = tok.cfg.codebook_size
+        if k**tok.cfg.layers > codes.shape[0]:
+            return tok.decode(codes)
+        table = self.__dict__.get("_decoded")
+        weight = tok.decoder_weight()
+        if table is None or (table.device, table.dtype) != (weight.device, weight.dtype):
+            # Kept out of the state dict (it is the tokenizer's, derived) and off autograd.
+            table = self.__dict__["_decoded"] = tok.decoded_table()
+        return table[combination_index(codes, k)]
 
     @torch.no_grad()
     def _sample(self, feats: torch.Tensor, logits: list[torch.Tensor]) -> torch.Tensor:
