@@ -180,11 +180,16 @@ def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -
     chunks = torch.randn(TRAIN_BATCH, h, n, a, generator=generator).to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=1e-4)
+    # As `vqbet train` does: what the frozen parts make of the targets, computed once.
+    fixed = {
+        name: value.view(*chunks.shape[:2], *value.shape[1:])
+        for name, value in model.fixed_targets(chunks.flatten(0, 1)).items()
+    }
 
     def step() -> None:
         optimizer.zero_grad(set_to_none=True)
         with autocast(precision, device):
-            loss, _ = model.loss(obs, chunks)
+            loss, _ = model.loss(obs, chunks, **fixed)
         loss.backward()
         optimizer.step()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from torch import nn
 
 
@@ -35,3 +36,9 @@ class WindowChunkModel(nn.Module):
 
     def inference_modules(self) -> list[nn.Module]:
         return []
+
+    def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
+        """What `loss` derives from target chunks (N, n, A) through parts that do not train
+        (VQ-BeT's codes, BeT's bins), one (N, ...) tensor per keyword of `loss`. Training
+        computes them once per distinct chunk instead of at every step; none by default."""
+        return {}

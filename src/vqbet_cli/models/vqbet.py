@@ -77,14 +77,19 @@ class VQBeT(WindowChunkModel):
         """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
         return self.gpt(self.obs_normalizer(obs))
 
+    def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The frozen tokenizer's codes (N, N_q) of target chunks (N, n, A)."""
+        return {"codes": self.tokenizer.encode(chunks)}
+
     def loss(
-        self, obs: torch.Tensor, chunks: torch.Tensor
+        self, obs: torch.Tensor, chunks: torch.Tensor, codes: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A)."""
+        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A);
+        `codes` (B, h, N_q): those chunks' codes where already known (`fixed_targets`)."""
         feats = self.features(obs).flatten(0, 1)  # (B*h, C)
         target_chunks = chunks.flatten(0, 1)  # (B*h, n, A)
         tok = self.tokenizer
-        codes = tok.encode(target_chunks)  # (B*h, N_q)
+        codes = tok.encode(target_chunks) if codes is None else codes.flatten(0, 1)
         logits = self.code_heads.logits(feats, codes)
         code_losses = [
             focal_loss(lg, codes[:, i], self.cfg.focal_gamma) for i, lg in enumerate(logits)

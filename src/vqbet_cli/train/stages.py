@@ -58,6 +58,7 @@ from vqbet_cli.train.runs import (
     locate_data,
     update_run_manifest,
 )
+from vqbet_cli.train.targets import fixed_target_tables
 
 # tokenizer/code_usage.safetensors: how often each code combination occurs in the data.
 CODE_USAGE = "code_usage.safetensors"
@@ -390,10 +391,14 @@ def train_policy(
     average = weight_average(model, mcfg)
     trained = model if average is None else average.model
 
+    # The frozen parts' view of every target (VQ-BeT's codes), once instead of every step.
+    targets, target_index = fixed_target_tables(model, act_t, act_idx)
+
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         idx = idx.to(dev)
+        fixed = {name: table[target_index[idx]] for name, table in targets.items()}
         with autocast(tcfg.precision, dev):
-            return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]])
+            return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]], **fixed)
 
     def save_best(best: torch.nn.Module, at_step: int, record: dict[str, Any]) -> None:
         write_step_policy(run, at_step, out / BEST, best, demos, tok_hash, cfg, record)

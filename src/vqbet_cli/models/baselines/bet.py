@@ -109,13 +109,19 @@ class BeTPolicy(WindowChunkModel):
         offsets = self.offset_head(feats).view(len(feats), self.cfg.bins, -1)
         return self.bin_head(feats), offsets
 
+    @torch.no_grad()
+    def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The nearest k-means bin (N,) of target chunks (N, n, A): the centres do not train."""
+        return {"bins": self.assign(self.action_normalizer(chunks).flatten(1))}
+
     def loss(
-        self, obs: torch.Tensor, chunks: torch.Tensor
+        self, obs: torch.Tensor, chunks: torch.Tensor, bins: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A)."""
+        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A);
+        `bins` (B, h): those chunks' bins where already known (`fixed_targets`)."""
         feats = self.gpt(self.obs_normalizer(obs)).flatten(0, 1)  # (B*h, C)
         target = self.action_normalizer(chunks.flatten(0, 1)).flatten(1)  # (B*h, n*A)
-        bins = self.assign(target)
+        bins = self.assign(target) if bins is None else bins.flatten()
         logits, offsets = self._heads(feats)
         bin_loss = focal_loss(logits, bins, self.cfg.focal_gamma)
         offset = offsets[torch.arange(len(bins), device=bins.device), bins]

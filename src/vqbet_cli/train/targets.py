@@ -1,0 +1,31 @@
+"""Training targets that do not change while the policy trains, computed once up front."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+ENCODE_BATCH = 8192  # chunks per call while computing the targets
+
+
+@torch.no_grad()
+def fixed_target_tables(
+    model: torch.nn.Module, actions: torch.Tensor, act_idx: np.ndarray
+) -> tuple[dict[str, torch.Tensor], torch.Tensor | None]:
+    """`model.fixed_targets` of every distinct action chunk that `act_idx` (W, h, n) names,
+    and for each (window, position) the row of its chunk, (W, h); ({}, None) for a model
+    with no fixed targets. Overlapping windows share chunks, so there are about as many
+    distinct chunks as steps, not W x h."""
+    fixed = getattr(model, "fixed_targets", None)
+    if (
+        fixed is None
+        or not len(act_idx)
+        or not fixed(actions[torch.from_numpy(act_idx[:1, 0]).to(actions.device)])
+    ):
+        return {}, None
+    unique, inverse = np.unique(act_idx.reshape(-1, act_idx.shape[-1]), axis=0, return_inverse=True)
+    rows = torch.from_numpy(unique).to(actions.device)
+    parts = [fixed(actions[rows[i : i + ENCODE_BATCH]]) for i in range(0, len(rows), ENCODE_BATCH)]
+    tables = {name: torch.cat([part[name] for part in parts]) for name in parts[0]}
+    index = torch.from_numpy(inverse.reshape(act_idx.shape[:2])).to(actions.device)
+    return tables, index
