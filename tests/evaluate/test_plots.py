@@ -128,25 +128,13 @@ def test_rare_outcomes_are_folded_into_one_label_counted_over_both_groups() -> N
 def test_too_many_task_orders_are_drawn_by_their_first_task() -> None:
     obs = np.zeros((2, 30))
     orders = ["a > b > c", "a > c > b", "b > a > c", "b > c > a", "c > a > b", None]
-    (folded,) = fold_rare_outcomes([[Trajectory(obs, o) for o in orders]], keep=3)
-    assert [t.outcome for t in folded] == [
-        "a > ...",
-        "a > ...",
-        "b > ...",
-        "b > ...",
-        "c > ...",
-        None,
-    ]
+    episodes = [Trajectory(obs, o) for o in orders]
+    first_two = ["a > ...", "a > ...", "b > ...", "b > ..."]
+    (folded,) = fold_rare_outcomes([episodes], keep=3)
+    assert [t.outcome for t in folded] == [*first_two, "c > ...", None]
     # More first tasks than colours: the rarest first tasks are folded too.
-    (folded,) = fold_rare_outcomes([[Trajectory(obs, o) for o in orders]], keep=2)
-    assert [t.outcome for t in folded] == [
-        "a > ...",
-        "a > ...",
-        "b > ...",
-        "b > ...",
-        OTHER_LABEL,
-        None,
-    ]
+    (folded,) = fold_rare_outcomes([episodes], keep=2)
+    assert [t.outcome for t in folded] == [*first_two, OTHER_LABEL, None]
 
 
 def test_hundreds_of_outcomes_plot_without_layout_warnings(tmp_path: Path) -> None:
