@@ -11,7 +11,7 @@ from vqbet_cli.models.baselines.bc import BCConfig
 from vqbet_cli.models.methods import get_method
 from vqbet_cli.train.data import load_demonstrations, policy_indices, step_windows
 from vqbet_cli.train.stages import fit_data
-from vqbet_cli.train.targets import fixed_target_tables
+from vqbet_cli.train.targets import _distinct_rows, fixed_target_tables
 
 
 def _indices(tmp_path: Path, obs_window: int = 3, chunk: int = 2):
@@ -71,3 +71,12 @@ def test_a_model_without_fixed_targets_gets_none(tmp_path: Path) -> None:
         BCConfig(obs_window=3, chunk=2, hidden=8, layers=1), 6, 2, fit, None
     )
     assert fixed_target_tables(bc, torch.from_numpy(demos.actions), act_idx) == ({}, None)
+
+
+def test_distinct_rows_when_a_first_index_does_not_name_its_row() -> None:
+    rows = np.array([[0, 1], [0, 2], [3, 4], [0, 1]])
+    unique, inverse = _distinct_rows(rows)
+    assert len(unique) == 3 and np.array_equal(unique[inverse], rows)
+    chunks = np.array([[5, 6], [2, 3], [5, 6]])  # named by their first index
+    unique, inverse = _distinct_rows(chunks)
+    assert np.array_equal(unique, [[2, 3], [5, 6]]) and list(inverse) == [1, 0, 1]

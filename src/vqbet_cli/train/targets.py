@@ -23,9 +23,20 @@ def fixed_target_tables(
         or not fixed(actions[torch.from_numpy(act_idx[:1, 0]).to(actions.device)])
     ):
         return {}, None
-    unique, inverse = np.unique(act_idx.reshape(-1, act_idx.shape[-1]), axis=0, return_inverse=True)
+    unique, inverse = _distinct_rows(act_idx.reshape(-1, act_idx.shape[-1]))
     rows = torch.from_numpy(unique).to(actions.device)
     parts = [fixed(actions[rows[i : i + ENCODE_BATCH]]) for i in range(0, len(rows), ENCODE_BATCH)]
     tables = {name: torch.cat([part[name] for part in parts]) for name in parts[0]}
     index = torch.from_numpy(inverse.reshape(act_idx.shape[:2])).to(actions.device)
     return tables, index
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of `rows` (N, n) and each row's place among them (N,)."""
+    # A chunk is named by its first step (the rest follow it, clamped at the episode's end),
+    # so sorting the first column finds the distinct chunks, far faster than sorting rows;
+    # checked, with the rows themselves as the fallback.
+    _, first, inverse = np.unique(rows[:, 0], return_index=True, return_inverse=True)
+    if np.array_equal(rows[first][inverse], rows):
+        return rows[first], inverse
+    return np.unique(rows, axis=0, return_inverse=True)
