@@ -16,12 +16,13 @@ def start_spread(demos: Demonstrations, episodes: np.ndarray) -> float:
     """How much the first observations of `episodes` differ, relative to all observations."""
     if len(episodes) < 2:
         return float("inf")
-    first = demos.obs[demos.episode_starts[episodes]].astype(np.float64)
-    overall = demos.obs.astype(np.float64).std(axis=0)
+    first = demos.obs[demos.episode_starts[episodes]]
+    # Accumulated in float64 without a float64 copy of every observation.
+    overall = demos.obs.std(axis=0, dtype=np.float64)
     varying = overall > 1e-8
     if not varying.any():
         return float("inf")
-    return float(np.median(first.std(axis=0)[varying] / overall[varying]))
+    return float(np.median(first.std(axis=0, dtype=np.float64)[varying] / overall[varying]))
 
 
 def shared_start_warning(
