@@ -1,11 +1,16 @@
 """Where the time of one VQ-BeT `act()` goes, at batch 1 on the CPU.
 
     python benchmarks/inference_parts.py [--policy zoo:pusht] [--threads 1] [--rounds 5]
-        [--dtype float64|float32]
+        [--dtype float64|float32] [--inductor]
 
 Times, in alternating rounds of 300 calls after a warm-up (p50 over all rounds, ms): the
 whole `act()`; the compiled sampling graph it calls; the same graph compiled without
-`optimize_for_inference`; and the GPT's bare forward pass, compiled like the graph.
+`optimize_for_inference`; and the GPT's bare forward pass as sampling runs it (the last
+position's features), compiled like the graph; and that pass's matrix products alone, each
+weight times as many tokens as the pass gives it, run one after another (eager, so with
+their call overhead): the floor that the rest of the network, the heads and the policy's
+bookkeeping sit on. `--inductor` also times the GPT's pass through `torch.compile` (its
+compilation, tens of seconds, is not timed).
 `--dtype float32` times the graph and the GPT in float32 instead of the policy's float64
 (what a float32 inference path would cost; `act()` itself always runs in float64, so it is
 left out). Prints one JSON object.
@@ -16,13 +21,37 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+from collections.abc import Callable
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from vqbet_cli import load_policy
 from vqbet_cli.bench.measure import time_calls
 from vqbet_cli.models.compiled import compile_for_inference
+from vqbet_cli.models.gpt import GPT, LastFeatures
+
+
+def matrix_products(gpt: GPT, tokens: int, dtype: torch.dtype) -> Callable[[], None]:
+    """A call running the weight products of `gpt.last_features` on `tokens` positions:
+    the input projection and every block's qkv, output projection and two MLP layers (the
+    last block's three after attention on one position)."""
+    last = len(gpt.blocks) - 1
+    layers: list[tuple[nn.Linear, int]] = [(gpt.embed, tokens)]
+    for index, block in enumerate(gpt.blocks):
+        rows = 1 if index == last else tokens
+        layers += [(block.attn.qkv, tokens), (block.attn.proj, rows)]
+        layers += [(block.mlp[0], rows), (block.mlp[2], rows)]
+    inputs = [torch.randn(rows, layer.in_features, dtype=dtype) for layer, rows in layers]
+    weights = [(m.weight.detach().to(dtype), m.bias.detach().to(dtype)) for m, _ in layers]
+
+    def run() -> None:
+        for x, (w, b) in zip(inputs, weights, strict=True):
+            F.linear(x, w, b)
+
+    return run
 
 
 def main() -> None:
@@ -31,6 +60,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--inductor", action="store_true", help="also time torch.compile")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dtype = getattr(torch, args.dtype)
@@ -46,7 +76,7 @@ def main() -> None:
     graph = compile_for_inference(model.sampling_graph().to(dtype), example)
     plain = compile_for_inference(model.sampling_graph().to(dtype), example, optimize=False)
     tokens = norm(history)
-    gpt = compile_for_inference(model.gpt, (tokens,))
+    gpt = compile_for_inference(LastFeatures(model.gpt), (tokens,))
     obs = history[0, -1].numpy().astype(np.float32)
     policy.reset(1)
     cases = {
@@ -54,7 +84,13 @@ def main() -> None:
         "sampling_graph": lambda: graph(*example),
         "sampling_graph_without_optimize_for_inference": lambda: plain(*example),
         "gpt_forward": lambda: gpt(tokens),
+        "gpt_matrix_products": matrix_products(model.gpt, policy.obs_window, dtype),
     }
+    if args.inductor:
+        with torch.no_grad():
+            compiled = torch.compile(LastFeatures(model.gpt).eval())
+            compiled(tokens)  # compiles here, untimed
+        cases["gpt_forward_inductor"] = lambda: compiled(tokens)
     if dtype != torch.float64:
         del cases["act"]
     seconds: dict[str, list[float]] = {name: [] for name in cases}

@@ -20,6 +20,7 @@ import torch
 
 from vqbet_cli.evaluate.stats import latency_summary
 from vqbet_cli.models.compiled import compile_for_inference
+from vqbet_cli.models.gpt import LastFeatures
 from vqbet_cli.train.precision import autocast
 
 WARMUP = 50
@@ -65,9 +66,10 @@ def inference_speed(policy: Any) -> dict[str, float]:
     """`act()` latency at batch 1 (p50, p99 in ms) and `act_batch` actions/s at batch 64.
 
     For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
-    as the policy runs it (same dtype; compiled like the policy's own sampling graph when
-    that is on): the yardstick of how much the rest of `act()` costs. The two are timed in
-    alternating blocks, so that a load spike on a shared machine hits both."""
+    as the policy runs it (the last position's features; same dtype; compiled like the
+    policy's own sampling graph when that is on): the yardstick of how much the rest of
+    `act()` costs. The two are timed in alternating blocks, so that a load spike on a
+    shared machine hits both."""
     scale = _obs_scale(policy.model)
     stream = observations(policy.obs_dim, WARMUP + LATENCY_CALLS, scale)
     position = itertools.count()
@@ -103,9 +105,9 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     window = observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
     with torch.inference_mode():
         normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
-        runner: Any = gpt.eval()
+        runner: Any = LastFeatures(gpt).eval()
         if policy.fast:
-            runner = compile_for_inference(gpt, (normalised,))
+            runner = compile_for_inference(runner, (normalised,))
     return lambda: runner(normalised)
 
 

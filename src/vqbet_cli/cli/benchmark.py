@@ -17,8 +17,8 @@ Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up
 throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
 batches of 256 random windows (in --precision), run in a child process whose added peak
 memory is reported.
-For GPT-based methods the bare forward pass of the GPT is timed too, in blocks alternating
-with act() (gpt_forward_ms_p50).
+For GPT-based methods the bare forward pass of the GPT is timed too, as sampling runs it
+(the last position's features), in blocks alternating with act() (gpt_forward_ms_p50).
 
 Command-line start-up is measured by benchmarks/cli_startup.py.
 

@@ -17,14 +17,20 @@ class CausalSelfAttention(nn.Module):
         self.proj = nn.Linear(n_embd, n_embd)
         self.resid_drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+        """(B, T, C) -> (B, T, C); `last_only`: only the last position's output (B, 1, C),
+        which still attends to every position."""
         b, t, c = x.shape  # (B, T, C)
-        q, k, v = self.qkv(x).split(c, dim=2)
-        q, k, v = (z.view(b, t, self.n_head, c // self.n_head).transpose(1, 2) for z in (q, k, v))
+        # One view and one permute to (3, B, nh, T, hs): fewer ops than three of each.
+        qkv = self.qkv(x).view(b, t, 3, self.n_head, c // self.n_head).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.unbind(0)
+        if last_only:
+            # The last query sees every key, so no causal mask is needed.
+            q, t = q[:, :, -1:], 1
         y = F.scaled_dot_product_attention(
-            q, k, v, is_causal=True, dropout_p=self.dropout if self.training else 0.0
+            q, k, v, is_causal=not last_only, dropout_p=self.dropout if self.training else 0.0
         )  # (B, nh, T, hs)
-        y = y.transpose(1, 2).contiguous().view(b, t, c)
+        y = y.transpose(1, 2).reshape(b, t, c)
         return self.resid_drop(self.proj(y))
 
 
@@ -40,8 +46,9 @@ class Block(nn.Module):
             nn.Dropout(dropout),
         )
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x + self.attn(self.ln1(x))
+    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+        attended = self.attn(self.ln1(x), last_only)
+        x = (x[:, -1:] if last_only else x) + attended
         return x + self.mlp(self.ln2(x))
 
 
@@ -79,13 +86,32 @@ class GPT(nn.Module):
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         return self.from_embedding(self.embed(tokens))
 
-    def from_embedding(self, embedded: torch.Tensor) -> torch.Tensor:
+    def last_features(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Features (B, n_embd) of the last position only: what predicting the next action
+        needs. The last block then runs its projections and MLP on one position instead of
+        T (about 10% of the network's time at batch 1 on zoo:pusht, docs/results.md)."""
+        return self.from_embedding(self.embed(tokens), last_only=True)[:, -1]
+
+    def from_embedding(self, embedded: torch.Tensor, last_only: bool = False) -> torch.Tensor:
         """The network after its input projection: embedded tokens (B, T, n_embd) ->
-        features (B, T, n_embd). (A sampling graph folds the normalisation into `embed`.)"""
+        features (B, T, n_embd), or (B, 1, n_embd) of the last position with `last_only`.
+        (A sampling graph folds the normalisation into `embed`.)"""
         t = embedded.shape[1]
         if t > self.block_size:
             raise ValueError(f"{t} tokens exceed the block size {self.block_size}")
         x = self.drop(embedded + self.pos[:, :t])
-        for block in self.blocks:
-            x = block(x)
+        last = len(self.blocks) - 1
+        for index, block in enumerate(self.blocks):
+            x = block(x, last_only and index == last)
         return self.ln_f(x)
+
+
+class LastFeatures(nn.Module):
+    """`gpt.last_features` as a module's forward, for tracing the network as sampling runs it."""
+
+    def __init__(self, gpt: GPT) -> None:
+        super().__init__()
+        self.gpt = gpt
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        return self.gpt.last_features(tokens)

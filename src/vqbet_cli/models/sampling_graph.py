@@ -54,7 +54,7 @@ class GeneralSampling(nn.Module):
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         model = self.model
-        feats = model.features(obs)[:, -1]
+        feats = model.last_features(obs)
         codes = model.code_heads.sample(feats, temperature, uniforms=uniforms, allowed=self.allowed)
         flat = self.decoded[(codes * self.place).sum(-1)]
         if model.offset_head is not None:
@@ -112,7 +112,7 @@ class FusedSampling(nn.Module):
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         embedded = F.linear(obs, self.embed_w, self.embed_b)
-        feats = self.model.gpt.from_embedding(embedded)[:, -1]  # (N, F)
+        feats = self.model.gpt.from_embedding(embedded, last_only=True)[:, -1]  # (N, F)
         n = feats.shape[0]
         hidden = F.gelu(F.linear(feats, self.w1, self.b1))
         hidden = hidden.view(n, -1, self.hidden).transpose(0, 1)  # (heads, N, H)

@@ -77,6 +77,10 @@ class VQBeT(WindowChunkModel):
         """GPT features (B, h, C) for observation windows (B, h, O) in environment units."""
         return self.gpt(self.obs_normalizer(obs))
 
+    def last_features(self, obs: torch.Tensor) -> torch.Tensor:
+        """GPT features (B, C) at the last position of observation windows (B, h, O)."""
+        return self.gpt.last_features(self.obs_normalizer(obs))
+
     def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
         """The frozen tokenizer's codes (N, N_q) of target chunks (N, n, A)."""
         return {"codes": self.tokenizer.encode(chunks)}
@@ -148,7 +152,7 @@ class VQBeT(WindowChunkModel):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Action chunks (B, n, A) in environment units and their codes (B, N_q), from the
         last position of observation windows (B, h, O); see CodeHeads.sample for `uniforms`."""
-        feats = self.features(obs)[:, -1]
+        feats = self.last_features(obs)
         allowed = None if self.allowed_codes is None else self.allowed_codes.to(feats.device)
         codes = self.code_heads.sample(feats, temperature, generator, uniforms, allowed)
         return self._chunks_of(feats, codes), codes

@@ -152,7 +152,7 @@ class BeTPolicy(WindowChunkModel):
         bin is the inverse CDF of its distribution at its number, so it depends on that row
         alone; otherwise `generator` feeds torch.multinomial.
         """
-        feats = self.gpt(self.obs_normalizer(obs))[:, -1]
+        feats = self.gpt.last_features(self.obs_normalizer(obs))
         logits, offsets = self._heads(feats)
         if temperature <= 0:
             bins = logits.argmax(-1)
