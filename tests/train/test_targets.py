@@ -80,3 +80,31 @@ def test_distinct_rows_when_a_first_index_does_not_name_its_row() -> None:
     chunks = np.array([[5, 6], [2, 3], [5, 6]])  # named by their first index
     unique, inverse = _distinct_rows(chunks)
     assert np.array_equal(unique, [[2, 3], [5, 6]]) and list(inverse) == [1, 0, 1]
+
+
+def test_encoding_the_targets_advances_a_progress_bar_to_every_distinct_chunk(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import contextlib
+
+    import vqbet_cli.train.targets as targets
+
+    demos, act_idx = _indices(tmp_path)
+    seen: list[tuple[str, int]] = []
+    advanced: list[int] = []
+
+    class Handle:
+        def advance(self, amount: float = 1) -> None:
+            advanced.append(int(amount))
+
+    @contextlib.contextmanager
+    def recording_bar(description: str, total: int):
+        seen.append((description, total))
+        yield Handle()
+
+    monkeypatch.setattr(targets, "progress_bar", recording_bar)
+    monkeypatch.setattr(targets, "ENCODE_BATCH", 7)
+    tables, _ = fixed_target_tables(tiny_vqbet(), torch.from_numpy(demos.actions), act_idx)
+    distinct = len(tables["codes"])
+    assert seen == [("encoding targets", distinct)]
+    assert sum(advanced) == distinct and len(advanced) == -(-distinct // 7)

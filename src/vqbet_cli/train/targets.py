@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from vqbet_cli.console import progress_bar
+
 ENCODE_BATCH = 8192  # chunks per call while computing the targets
 
 
@@ -25,7 +27,13 @@ def fixed_target_tables(
         return {}, None
     unique, inverse = _distinct_rows(act_idx.reshape(-1, act_idx.shape[-1]))
     rows = torch.from_numpy(unique).to(actions.device)
-    parts = [fixed(actions[rows[i : i + ENCODE_BATCH]]) for i in range(0, len(rows), ENCODE_BATCH)]
+    parts = []
+    # Seconds on a large dataset (about 4 s for 1132 Kitchen episodes): worth a bar.
+    with progress_bar("encoding targets", total=len(rows)) as bar:
+        for start in range(0, len(rows), ENCODE_BATCH):
+            batch = rows[start : start + ENCODE_BATCH]
+            parts.append(fixed(actions[batch]))
+            bar.advance(len(batch))
     tables = {name: torch.cat([part[name] for part in parts]) for name in parts[0]}
     index = torch.from_numpy(inverse.reshape(act_idx.shape[:2])).to(actions.device)
     return tables, index
