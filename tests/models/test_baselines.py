@@ -156,6 +156,45 @@ def test_bet_draws_its_bin_from_the_rows_uniform(store: Path) -> None:
     assert (greedy >= 0).all() and (greedy < 4).all()
 
 
+def test_bet_sampling_graph_traced_at_one_batch_size_equals_predict_at_others(
+    store: Path,
+) -> None:
+    from vqbet_cli.models.compiled import compile_for_inference
+
+    fit, obs, _ = _batch(store, "bet")
+    torch.manual_seed(3)
+    model = get_method("bet").build(SMALL["bet"], 20, 2, fit, None).double().eval()
+    with torch.no_grad():  # untrained heads pick few bins: spread the logits out
+        model.bin_head[-1].bias.copy_(torch.tensor([0.0, 0.5, -0.5, 0.2]))
+    obs = obs.double()
+    gen = torch.Generator().manual_seed(0)
+    uniforms = torch.rand(len(obs), 1, generator=gen, dtype=torch.float64)
+    temperature = torch.tensor(1.5, dtype=torch.float64)
+    with torch.no_grad():
+        traced = compile_for_inference(model.sampling_graph(), (obs[:1], uniforms[:1], temperature))
+        for rows in (1, 5, len(obs)):
+            chunks, bins = traced(obs[:rows], uniforms[:rows], temperature)
+            expected_chunks, expected_bins = model.predict(
+                obs[:rows], 1.5, uniforms=uniforms[:rows]
+            )
+            assert torch.equal(bins, expected_bins)
+            torch.testing.assert_close(chunks, expected_chunks, rtol=1e-12, atol=1e-12)
+    assert len(expected_bins.unique()) > 1
+
+
+def test_bet_policy_acts_the_same_through_its_graph_and_its_eager_modules(store: Path) -> None:
+    fit, obs, _ = _batch(store, "bet")
+    model = get_method("bet").build(SMALL["bet"], 20, 2, fit, None).eval()
+    actions = {}
+    for fast in (True, False):
+        policy = Policy(model, {}, SamplingConfig(temperature=1.0, seed=4), fast=fast)
+        policy.reset(3)
+        rng = np.random.default_rng(0)
+        actions[fast] = np.stack([policy.act_batch(rng.normal(256, 20, (3, 20))) for _ in range(8)])
+        assert bool(policy._traced) is fast
+    np.testing.assert_allclose(actions[True], actions[False], rtol=1e-6, atol=0)
+
+
 def test_a_missing_diffusion_module_is_a_clear_refusal(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, DIFFUSION_MODULE, None)
     method = get_method("diffusion-t")

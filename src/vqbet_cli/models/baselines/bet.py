@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from vqbet_cli.config import BeTConfig
 from vqbet_cli.errors import DataError
@@ -106,7 +107,7 @@ class BeTPolicy(WindowChunkModel):
 
     def _heads(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Bin logits (N, k) and every bin's offset (N, k, n*A) for features (N, C)."""
-        offsets = self.offset_head(feats).view(len(feats), self.cfg.bins, -1)
+        offsets = self.offset_head(feats).view(-1, self.cfg.bins, self.chunk * self.action_dim)
         return self.bin_head(feats), offsets
 
     @torch.no_grad()
@@ -156,14 +157,45 @@ class BeTPolicy(WindowChunkModel):
         logits, offsets = self._heads(feats)
         if temperature <= 0:
             bins = logits.argmax(-1)
+        elif uniforms is not None:
+            bins = self._inverse_cdf(logits, uniforms, temperature)
         else:
             probs = F.softmax(logits / temperature, dim=-1)
-            if uniforms is not None:
-                below = probs.cumsum(-1) <= uniforms[:, :1].to(probs.dtype)
-                bins = below.sum(-1).clamp(max=self.cfg.bins - 1)
-            else:
-                bins = torch.multinomial(probs, 1, generator=generator).squeeze(1)
-        rows = torch.arange(len(bins), device=bins.device)
-        flat = self.centres.to(feats.dtype)[bins] + offsets[rows, bins]
-        chunks = self.action_normalizer.inverse(flat.view(len(obs), self.chunk, self.action_dim))
-        return chunks, bins[:, None]
+            bins = torch.multinomial(probs, 1, generator=generator).squeeze(1)
+        return self._chunks(offsets, bins), bins[:, None]
+
+    def _inverse_cdf(
+        self, logits: torch.Tensor, uniforms: torch.Tensor, temperature: float | torch.Tensor
+    ) -> torch.Tensor:
+        probs = F.softmax(logits / temperature, dim=-1)
+        below = probs.cumsum(-1) <= uniforms[:, :1].to(probs.dtype)
+        return below.sum(-1).clamp(max=self.cfg.bins - 1)
+
+    def _chunks(self, offsets: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+        """Chunks (B, n, A) in environment units: each row's bin centre plus its offset."""
+        # A gather rather than indexing by arange(B), so that a traced graph takes any B.
+        rows = bins[:, None, None].expand(-1, 1, offsets.shape[-1])
+        flat = self.centres.to(offsets.dtype)[bins] + offsets.gather(1, rows).squeeze(1)
+        return self.action_normalizer.inverse(flat.view(-1, self.chunk, self.action_dim))
+
+    def sampling_graph(self) -> nn.Module:
+        """`predict` with uniforms as one traceable module `(obs, uniforms, temperature) ->
+        (chunks, bins)`, which `Policy` traces and freezes as it does VQ-BeT's."""
+        return BeTSampling(self)
+
+
+class BeTSampling(nn.Module):
+    """BeT's sampling at a tensor temperature (> 0), with control flow that does not depend
+    on the data."""
+
+    def __init__(self, model: BeTPolicy) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        model = self.model
+        logits, offsets = model._heads(model.gpt.last_features(model.obs_normalizer(obs)))
+        bins = model._inverse_cdf(logits, uniforms, temperature)
+        return model._chunks(offsets, bins), bins[:, None]
