@@ -22,6 +22,11 @@ def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -
     assert list(report["methods"]) == ["vqbet", "bc", "bet"]  # vqbet is always the yardstick
     assert report["shapes"] == {"obs_dim": 16, "action_dim": 2, "obs_window": 3, "chunk": 1}
     assert report["train_precision"] == "fp32"
+    import torch
+
+    host = report["host"]
+    assert host["cpu"] and host["cores"] >= 1 and host["torch"] == torch.__version__
+    assert host["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     for row in report["methods"].values():
         for key in (
             "latency_ms_p50",

@@ -17,6 +17,8 @@ Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up
 throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
 batches of 256 random windows (in --precision), run in a child process whose added peak
 memory is reported.
+The JSON names the host (CPU model, its vector capability as torch uses it, cores, torch
+version, and the GPU on CUDA): timings are comparable only on one machine.
 For GPT-based methods the bare forward pass of the GPT is timed too, as sampling runs it
 (the last position's features), in blocks alternating with act() (gpt_forward_ms_p50).
 
@@ -46,6 +48,7 @@ def benchmark(
 ) -> None:
     import torch
 
+    from vqbet_cli.bench.host import host_description
     from vqbet_cli.bench.measure import inference_speed, parameter_count, training_speed
     from vqbet_cli.bench.subjects import baseline_policy
     from vqbet_cli.errors import UsageError
@@ -92,6 +95,7 @@ def benchmark(
             "chunk": reference.chunk,
         },
         "device": str(reference.device),
+        "host": host_description(reference.device),
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
         "train_precision": precision,
@@ -101,6 +105,11 @@ def benchmark(
         print_json(report)
         return
     _print_table(report)
+
+
+def _host_line(host: dict[str, Any]) -> str:
+    gpu = f", {host['gpu']}" if "gpu" in host else ""
+    return f"{host['cpu']} ({host['cpu_capability']}, {host['cores']} cores){gpu}"
 
 
 def _print_table(report: dict[str, Any]) -> None:
@@ -119,7 +128,7 @@ def _print_table(report: dict[str, Any]) -> None:
         title=(
             f"{report['policy']} shapes (obs {shapes['obs_dim']} x {shapes['obs_window']},"
             f" chunk {shapes['chunk']} x {shapes['action_dim']}), {report['device']},"
-            f" {report['threads']} threads"
+            f" {report['threads']} threads; {_host_line(report['host'])}"
         ),
     )
     for name, row in report["methods"].items():

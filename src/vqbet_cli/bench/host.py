@@ -1,0 +1,38 @@
+"""What machine a benchmark ran on: timings mean little without it (the same code ran 1.6x
+to 4.5x slower per step on an AVX2-only AMD host than on an AVX-512 Intel one)."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """The CPU's model name: Linux's /proc/cpuinfo, else what `platform` reports."""
+    try:
+        for line in cpuinfo.read_text(errors="replace").splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and value.strip():
+                return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def host_description(device: torch.device) -> dict[str, Any]:
+    """The CPU, its vector capability as torch uses it, the cores the process may use, the
+    torch version, and on CUDA the GPU's name."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    host: dict[str, Any] = {
+        "cpu": cpu_model(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cores": cores,
+        "torch": torch.__version__,
+    }
+    if device.type == "cuda":
+        host["gpu"] = torch.cuda.get_device_name(device)
+    return host
