@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.models.graph_check import graph_and_eager_actions
 from tests.train.conftest import make_store
 from vqbet_cli.config import BCConfig, BeTConfig, RunConfig
 from vqbet_cli.errors import NotAvailableError
@@ -182,17 +183,13 @@ def test_bet_sampling_graph_traced_at_one_batch_size_equals_predict_at_others(
     assert len(expected_bins.unique()) > 1
 
 
-def test_bet_policy_acts_the_same_through_its_graph_and_its_eager_modules(store: Path) -> None:
-    fit, obs, _ = _batch(store, "bet")
-    model = get_method("bet").build(SMALL["bet"], 20, 2, fit, None).eval()
-    actions = {}
-    for fast in (True, False):
-        policy = Policy(model, {}, SamplingConfig(temperature=1.0, seed=4), fast=fast)
-        policy.reset(3)
-        rng = np.random.default_rng(0)
-        actions[fast] = np.stack([policy.act_batch(rng.normal(256, 20, (3, 20))) for _ in range(8)])
-        assert bool(policy._traced) is fast
-    np.testing.assert_allclose(actions[True], actions[False], rtol=1e-6, atol=0)
+@pytest.mark.parametrize("method", ["bc", "bet"])
+def test_a_baseline_policy_acts_the_same_through_its_graph_and_its_eager_modules(
+    store: Path, method: str
+) -> None:
+    fit, _, _ = _batch(store, method)
+    model = get_method(method).build(SMALL[method], 20, 2, fit, None).eval()
+    graph_and_eager_actions(model, 20, scale=20.0)
 
 
 def test_a_missing_diffusion_module_is_a_clear_refusal(monkeypatch: pytest.MonkeyPatch) -> None:

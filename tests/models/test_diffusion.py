@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.models.graph_check import graph_and_eager_actions
 from vqbet_cli.errors import UsageError
 from vqbet_cli.models.baselines.diffusion import DiffusionConfig, DiffusionPolicy
 from vqbet_cli.models.baselines.schedulers import NoiseSchedule, make_betas
@@ -214,6 +215,14 @@ def test_runs_inside_the_policy_wrapper() -> None:
     alone = [policy.act_batch(obs[1:]) for _ in range(3)]
     for together_step, alone_step in zip(first, alone, strict=True):
         np.testing.assert_allclose(together_step[1], alone_step[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("backbone", BACKBONES)
+@pytest.mark.parametrize("scheduler", ["ddim", "ddpm"])
+def test_the_policy_acts_the_same_through_its_graph_and_its_eager_modules(
+    backbone: str, scheduler: str
+) -> None:
+    graph_and_eager_actions(_model(backbone, scheduler=scheduler).eval(), OBS_DIM)
 
 
 def _predictions_in_steps(policy: object, steps: int) -> int:

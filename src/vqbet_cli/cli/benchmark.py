@@ -13,6 +13,7 @@ HELP = """Measure per-step latency, batch throughput, training speed and memory 
 All methods are measured in this one process, at the observation window, chunk and
 observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). The other
 methods are built untrained at those shapes: their speed does not depend on their weights.
+Every method runs as its policy does: its sampling path traced and frozen into one graph.
 Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up);
 throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
 batches of 256 random windows (in --precision), run in a child process whose added peak

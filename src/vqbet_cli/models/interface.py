@@ -42,3 +42,19 @@ class WindowChunkModel(nn.Module):
         (VQ-BeT's codes, BeT's bins), one (N, ...) tensor per keyword of `loss`. Training
         computes them once per distinct chunk instead of at every step; none by default."""
         return {}
+
+
+class UniformSampling(nn.Module):
+    """`model.predict` given uniforms, as one module `(obs, uniforms, temperature) ->
+    (chunks, codes)` that `Policy` traces and freezes: for models whose prediction has no
+    control flow that depends on the data or on the temperature's value (BC, Diffusion
+    Policy). The temperature arrives as a tensor and is passed through as one."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.model.predict(obs, temperature, uniforms=uniforms)

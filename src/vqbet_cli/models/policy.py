@@ -135,6 +135,7 @@ class Policy:
         # made so far for each of the next n steps; for open loop, the chunk being executed.
         self._history = np.zeros((batch_size, self.obs_window, self.obs_dim), dtype=np.float64)
         self._history_tensor = self._to_device(torch.from_numpy(self._history))
+        self._no_uniforms = self._empty_uniforms(batch_size)
         self._sums = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
         self._filled = 0  # predictions summed into the current step (the same for every row)
         self._queue = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
@@ -146,6 +147,7 @@ class Policy:
         index = np.asarray(rows, dtype=np.int64)
         self._history = self._history[index]
         self._history_tensor = self._to_device(torch.from_numpy(self._history))
+        self._no_uniforms = self._empty_uniforms(len(index))
         self._sums = self._sums[index]
         self._queue = self._queue[index]
         self._rngs = [self._rngs[int(i)] for i in index]
@@ -161,9 +163,14 @@ class Policy:
         history = self._history_tensor
         if not self._on_cpu:
             history = history.copy_(torch.from_numpy(self._history))
-        graph = self._graph() if uniforms is not None and self.sampling.temperature > 0 else None
+        # The graph samples; temperature 0 (argmax) takes the eager path. A model that draws
+        # no random numbers (BC) has nothing to sample, so the graph serves it always.
+        use_graph = self.sampling.temperature > 0 or not self.n_random
+        graph = self._graph() if use_graph else None
         if graph is not None:
-            chunks, codes = graph(history, uniforms, self._temperature)
+            chunks, codes = graph(
+                history, self._no_uniforms if uniforms is None else uniforms, self._temperature
+            )
         else:
             with torch.inference_mode():
                 chunks, codes = self.model.predict(
@@ -187,6 +194,10 @@ class Policy:
         self._uniforms = block
         self._uniform_rows = [self._to_device(row) for row in torch.from_numpy(block)]
         self._uniform_row = next_row
+
+    def _empty_uniforms(self, rows: int) -> torch.Tensor:
+        """(rows, 0): the graph's uniforms for a model that draws none (made once per batch)."""
+        return torch.zeros(rows, 0, dtype=INFERENCE_DTYPE, device=self.device)
 
     def _to_numpy(self, tensor: torch.Tensor) -> np.ndarray:
         return tensor.numpy() if self._on_cpu else tensor.cpu().numpy()

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vqbet_cli.config import BCConfig
-from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.interface import UniformSampling, WindowChunkModel
 from vqbet_cli.models.normalize import Normalizer
 
 
@@ -67,5 +67,10 @@ class BCPolicy(WindowChunkModel):
         """Action chunks (B, n, A) in environment units and empty codes (B, 0); the sampling
         arguments are accepted for the common interface and ignored."""
         flat = self(obs)
-        chunks = self.action_normalizer.inverse(flat.view(len(obs), self.chunk, self.action_dim))
-        return chunks, torch.zeros(len(obs), 0, dtype=torch.long, device=obs.device)
+        # Shapes from tensors, not len(): a traced graph then takes any batch size.
+        chunks = self.action_normalizer.inverse(flat.view(-1, self.chunk, self.action_dim))
+        return chunks, torch.zeros_like(flat[:, :0], dtype=torch.long)
+
+    def sampling_graph(self) -> nn.Module:
+        """`predict` as a module `Policy` traces, as it does every method's."""
+        return UniformSampling(self)

@@ -21,7 +21,7 @@ from torch import nn
 
 from vqbet_cli.errors import UsageError
 from vqbet_cli.models.baselines.schedulers import BETA_SCHEDULES, NoiseSchedule, make_betas
-from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.interface import UniformSampling, WindowChunkModel
 from vqbet_cli.models.normalize import Normalizer
 
 BACKBONES = ("conv", "transformer")
@@ -293,7 +293,7 @@ class DiffusionPolicy(WindowChunkModel):
             u = uniforms.to(like.device, like.dtype)
             eps = torch.finfo(u.dtype).eps  # keeps ndtri finite
             z = torch.special.ndtri(u.clamp(eps, 1 - eps))[:, : math.prod(shape[1:])]
-            z = z.reshape(shape)
+            z = z.reshape(-1, *shape[1:])  # -1: a traced graph takes any batch
         return z.transpose(0, 1)
 
     @torch.no_grad()
@@ -327,5 +327,9 @@ class DiffusionPolicy(WindowChunkModel):
                 x = schedule.ddim_step(eps, t, t_prev, x)
             else:
                 x = schedule.ddpm_step(eps, t, x, noise[i + 1])
-        codes = torch.zeros((obs.shape[0], 0), dtype=torch.long, device=obs.device)
+        codes = torch.zeros_like(x[:, 0, :0], dtype=torch.long)  # (B, 0), any traced B
         return self.action_normalizer.inverse(x), codes
+
+    def sampling_graph(self) -> nn.Module:
+        """`predict` with uniforms as a module `Policy` traces, as it does every method's."""
+        return UniformSampling(self)
