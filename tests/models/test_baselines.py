@@ -189,7 +189,9 @@ def test_a_baseline_policy_acts_the_same_through_its_graph_and_its_eager_modules
 ) -> None:
     fit, _, _ = _batch(store, method)
     model = get_method(method).build(SMALL[method], 20, 2, fit, None).eval()
-    graph_and_eager_actions(model, 20, scale=20.0)
+    through_graph, eager, built = graph_and_eager_actions(model, 20, scale=20.0)
+    assert built
+    np.testing.assert_allclose(through_graph, eager, rtol=1e-5, atol=1e-6)
 
 
 def test_a_missing_diffusion_module_is_a_clear_refusal(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -222,7 +222,10 @@ def test_runs_inside_the_policy_wrapper() -> None:
 def test_the_policy_acts_the_same_through_its_graph_and_its_eager_modules(
     backbone: str, scheduler: str
 ) -> None:
-    graph_and_eager_actions(_model(backbone, scheduler=scheduler).eval(), OBS_DIM)
+    model = _model(backbone, scheduler=scheduler).eval()
+    through_graph, eager, built = graph_and_eager_actions(model, OBS_DIM)
+    assert built
+    np.testing.assert_allclose(through_graph, eager, rtol=1e-5, atol=1e-6)
 
 
 def _predictions_in_steps(policy: object, steps: int) -> int:
