@@ -89,7 +89,7 @@ class GPT(nn.Module):
     def last_features(self, tokens: torch.Tensor) -> torch.Tensor:
         """Features (B, n_embd) of the last position only: what predicting the next action
         needs. The last block then runs its projections and MLP on one position instead of
-        T (about 10% of the network's time at batch 1 on zoo:pusht, docs/results.md)."""
+        T (8-10% of the network's time at batch 1 on zoo:pusht, docs/results.md)."""
         return self.from_embedding(self.embed(tokens), last_only=True)[:, -1]
 
     def from_embedding(self, embedded: torch.Tensor, last_only: bool = False) -> torch.Tensor:
