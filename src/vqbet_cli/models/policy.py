@@ -57,7 +57,9 @@ class Policy:
     """A trained policy (VQ-BeT or a baseline) for one or many environments at once.
 
     The model provides `obs_dim`, `action_dim`, `chunk`, `obs_window`, `random_numbers`,
-    `inference_modules()` and `predict(obs, temperature, uniforms=...)` (see VQBeT).
+    `inference_modules()` and `predict(obs, temperature, uniforms=...)` (see VQBeT), and
+    may provide `sampling_graph()`, the module `(obs, uniforms, temperature) -> (chunks,
+    codes)` that the policy traces and freezes.
 
     Each environment row samples its codes from its own generator, seeded by the sampling
     seed and the row's key (its episode seed in evaluations), so an episode's actions do

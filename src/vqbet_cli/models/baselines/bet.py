@@ -153,23 +153,27 @@ class BeTPolicy(WindowChunkModel):
         bin is the inverse CDF of its distribution at its number, so it depends on that row
         alone; otherwise `generator` feeds torch.multinomial.
         """
-        feats = self.gpt.last_features(self.obs_normalizer(obs))
-        logits, offsets = self._heads(feats)
+        if temperature > 0 and uniforms is not None:
+            return self.sample_with_uniforms(obs, uniforms, temperature)
+        logits, offsets = self._heads(self.gpt.last_features(self.obs_normalizer(obs)))
         if temperature <= 0:
             bins = logits.argmax(-1)
-        elif uniforms is not None:
-            bins = self._inverse_cdf(logits, uniforms, temperature)
         else:
             probs = F.softmax(logits / temperature, dim=-1)
             bins = torch.multinomial(probs, 1, generator=generator).squeeze(1)
         return self._chunks(offsets, bins), bins[:, None]
 
-    def _inverse_cdf(
-        self, logits: torch.Tensor, uniforms: torch.Tensor, temperature: float | torch.Tensor
-    ) -> torch.Tensor:
+    def sample_with_uniforms(
+        self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: float | torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`predict` at a temperature > 0 with uniforms (B, 1): each row's bin is the inverse
+        CDF of its distribution at its number. No control flow depends on the data or on the
+        temperature's value, so the sampling graph traces this very code."""
+        logits, offsets = self._heads(self.gpt.last_features(self.obs_normalizer(obs)))
         probs = F.softmax(logits / temperature, dim=-1)
         below = probs.cumsum(-1) <= uniforms[:, :1].to(probs.dtype)
-        return below.sum(-1).clamp(max=self.cfg.bins - 1)
+        bins = below.sum(-1).clamp(max=self.cfg.bins - 1)
+        return self._chunks(offsets, bins), bins[:, None]
 
     def _chunks(self, offsets: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
         """Chunks (B, n, A) in environment units: each row's bin centre plus its offset."""
@@ -185,8 +189,7 @@ class BeTPolicy(WindowChunkModel):
 
 
 class BeTSampling(nn.Module):
-    """BeT's sampling at a tensor temperature (> 0), with control flow that does not depend
-    on the data."""
+    """`BeTPolicy.sample_with_uniforms` as a module's forward, at a tensor temperature."""
 
     def __init__(self, model: BeTPolicy) -> None:
         super().__init__()
@@ -195,7 +198,4 @@ class BeTSampling(nn.Module):
     def forward(
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        model = self.model
-        logits, offsets = model._heads(model.gpt.last_features(model.obs_normalizer(obs)))
-        bins = model._inverse_cdf(logits, uniforms, temperature)
-        return model._chunks(offsets, bins), bins[:, None]
+        return self.model.sample_with_uniforms(obs, uniforms, temperature)
