@@ -1,31 +1,29 @@
 """Speed and memory of one policy model: what `vqbet benchmark` reports for each method.
 
-Latency is the whole `Policy.act()` at batch 1 (history, normalisation, network, sampling,
-decoding, chunk averaging), timed call by call after a warm-up; throughput is `act_batch`
-at batch 64; training speed is forward, backward and an AdamW step on batches of random
-windows, run in a child process so that its peak memory can be read on its own.
+Latency, the whole `Policy.act()` at batch 1, is timed in `bench/latency.py` (every method
+in interleaved blocks) with the loop here. Also here: throughput (`act_batch` at batch 64),
+training speed (forward, backward and an AdamW step on batches of random windows, run in a
+child process so that its peak memory can be read on its own) and the parameter count.
 """
 
 from __future__ import annotations
 
 import copy
-import itertools
 import resource
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from vqbet_cli.evaluate.stats import latency_summary
-from vqbet_cli.models.compiled import compile_for_inference
-from vqbet_cli.models.gpt import LastFeatures
 from vqbet_cli.train.precision import autocast
 
 WARMUP = 50
 LATENCY_CALLS = 500
-BLOCKS = 10  # act() and the bare forward alternate in this many blocks
+BLOCKS = 10  # every method's latency is timed in this many interleaved rounds
 BATCH = 64
 BATCH_CALLS = 50
 TRAIN_BATCH = 256
@@ -44,7 +42,9 @@ def time_calls(call: Callable[[], Any], calls: int, warmup: int = WARMUP) -> lis
     return seconds
 
 
-def observations(obs_dim: int, count: int, scale: np.ndarray | None = None) -> np.ndarray:
+def observations(
+    obs_dim: int, count: int, scale: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray:
     """A fixed sequence of plausible observations: the model's own normaliser statistics
     when it has them, so the network sees values in its usual range."""
     rng = np.random.default_rng(0)
@@ -55,60 +55,21 @@ def observations(obs_dim: int, count: int, scale: np.ndarray | None = None) -> n
     return (mean + std * noise).astype(np.float32)
 
 
-def _obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
+def obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
+    """The model's observation normaliser statistics (mean, std), or None without one."""
     norm = getattr(model, "obs_normalizer", None)
     if norm is None:
         return None
     return norm.mean.detach().double().cpu().numpy(), norm.std.detach().double().cpu().numpy()
 
 
-def inference_speed(policy: Any) -> dict[str, float]:
-    """`act()` latency at batch 1 (p50, p99 in ms) and `act_batch` actions/s at batch 64.
-
-    For a GPT-based policy, the bare forward pass of its network at batch 1 is timed too,
-    as the policy runs it (the last position's features; same dtype; compiled like the
-    policy's own sampling graph when that is on): the yardstick of how much the rest of
-    `act()` costs. The two are timed in alternating blocks, so that a load spike on a
-    shared machine hits both."""
-    scale = _obs_scale(policy.model)
-    stream = observations(policy.obs_dim, WARMUP + LATENCY_CALLS, scale)
-    position = itertools.count()
-    policy.reset(1)
-
-    def one() -> None:
-        policy.act(stream[next(position) % len(stream)])
-
-    forward = _gpt_forward_call(policy, scale)
-    act_seconds: list[float] = []
-    forward_seconds: list[float] = []
-    block = max(1, LATENCY_CALLS // BLOCKS)
-    with torch.inference_mode():
-        for index in range(BLOCKS):
-            warmup = WARMUP if index == 0 else 0
-            act_seconds += time_calls(one, block, warmup)
-            if forward is not None:
-                forward_seconds += time_calls(forward, block, warmup)
-    result = latency_summary(act_seconds)
-    if forward_seconds:
-        result["gpt_forward_ms_p50"] = latency_summary(forward_seconds)["latency_ms_p50"]
-    batch = observations(policy.obs_dim, BATCH, scale)
+def batch_throughput(policy: Any) -> float:
+    """`act_batch` actions/s at batch `BATCH` (the median call); resets the policy to it."""
+    batch = observations(policy.obs_dim, BATCH, obs_scale(policy.model))
     policy.reset(BATCH)
-    seconds = time_calls(lambda: policy.act_batch(batch), BATCH_CALLS, warmup=5)
-    result["batch64_actions_per_s"] = BATCH / float(np.median(seconds))
-    return result
-
-
-def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
-    gpt = getattr(policy.model, "gpt", None)
-    if gpt is None:
-        return None
-    window = observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
     with torch.inference_mode():
-        normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
-        runner: Any = LastFeatures(gpt).eval()
-        if policy.fast:
-            runner = compile_for_inference(runner, (normalised,))
-    return lambda: runner(normalised)
+        seconds = time_calls(lambda: policy.act_batch(batch), BATCH_CALLS, warmup=5)
+    return BATCH / float(np.median(seconds))
 
 
 def training_speed(
@@ -154,19 +115,45 @@ def _measure_training_here(
         samples_per_s = _train_steps(policy.model, policy.device, precision)
         peak_mb = torch.cuda.max_memory_allocated(policy.device) / 2**20
     else:
-        start_kb = _resident_kb()
-        samples_per_s = _train_steps(policy.model, policy.device, precision)
-        peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        start_kb = _status_kb("VmRSS") or _max_resident_kb()
+        samples_per_s, peak_kb = _peak_resident_kb(
+            lambda: _train_steps(policy.model, policy.device, precision)
+        )
         peak_mb = max(0.0, peak_kb - start_kb) / 1024
     return {"train_samples_per_s": samples_per_s, "train_peak_mb": peak_mb}
 
 
-def _resident_kb() -> float:
-    with open("/proc/self/status") as status:
-        for line in status:
-            if line.startswith("VmRSS:"):
-                return float(line.split()[1])
-    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+def _peak_resident_kb(work: Callable[[], float]) -> tuple[float, float]:
+    """`work()`'s result and the peak resident memory (kB) while it ran.
+
+    Linux's VmHWM, reset just before: `ru_maxrss` would not do, because it keeps the peak
+    of the memory image the child was forked from, i.e. the whole benchmark process."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")  # "5" resets the peak to the current
+        reset = True
+    except OSError:
+        reset = False
+    result = work()
+    peak = _status_kb("VmHWM") if reset else None
+    return result, _max_resident_kb() if peak is None else peak
+
+
+def _max_resident_kb() -> float:
+    """The process's peak resident memory so far (kB), where there is no /proc (macOS)."""
+    peak = float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    return peak / 1024 if sys.platform == "darwin" else peak  # bytes there, kB on Linux
+
+
+def _status_kb(field: str) -> float | None:
+    """A memory field of /proc/self/status in kB, None where there is no such file."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith(f"{field}:"):
+                    return float(line.split()[1])
+    except OSError:
+        pass
+    return None
 
 
 def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -> float:

@@ -14,7 +14,9 @@ All methods are measured in this one process, at the observation window, chunk a
 observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). The other
 methods are built untrained at those shapes: their speed does not depend on their weights.
 Every method runs as its policy does: its sampling path traced and frozen into one graph.
-Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up);
+Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up), timed
+in 10 rounds in which every method takes a turn of 50 calls, so that a slow spell of a
+shared machine lands on all methods alike and their ratios stay fair;
 throughput is act_batch at batch 64; training is forward, backward and an AdamW step on
 batches of 256 random windows (in --precision), run in a child process whose added peak
 memory is reported.
@@ -50,8 +52,15 @@ def benchmark(
     import torch
 
     from vqbet_cli.bench.host import host_description
-    from vqbet_cli.bench.measure import inference_speed, parameter_count, training_speed
+    from vqbet_cli.bench.latency import interleaved_latency, latency_subject
+    from vqbet_cli.bench.measure import (
+        BLOCKS,
+        batch_throughput,
+        parameter_count,
+        training_speed,
+    )
     from vqbet_cli.bench.subjects import baseline_policy
+    from vqbet_cli.console import progress_bar
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
     from vqbet_cli.models.policy import load_policy
@@ -60,6 +69,7 @@ def benchmark(
     names = [m.strip() for m in methods.split(",") if m.strip()]
     for name in names:
         get_method(name)
+    names = list(dict.fromkeys(names))
     if "vqbet" not in names:
         names.insert(0, "vqbet")  # the yardstick of every ratio
     if diffusion_steps < 1:
@@ -70,18 +80,24 @@ def benchmark(
         torch.set_num_threads(threads)
     reference = load_policy(policy, device=device)
     check_precision(precision, reference.device)
-    results: dict[str, dict[str, Any]] = {}
-    for name in names:
-        err.print(f"measuring {name}", highlight=False)
-        subject = (
-            reference
-            if name == "vqbet"
-            else baseline_policy(name, reference, device, diffusion_steps)
+    subjects = {
+        name: reference
+        if name == "vqbet"
+        else baseline_policy(name, reference, device, diffusion_steps)
+        for name in names
+    }
+    with progress_bar("timing act() of every method", BLOCKS * len(names)) as bar:
+        latency = interleaved_latency(
+            {name: latency_subject(subject) for name, subject in subjects.items()},
+            on_block=bar.advance,
         )
-        row: dict[str, Any] = {"params": parameter_count(subject.model)}
-        row.update(inference_speed(subject))
+    results: dict[str, dict[str, Any]] = {}
+    for name, subject in subjects.items():
+        err.print(f"measuring throughput and training of {name}", highlight=False)
+        row: dict[str, Any] = {"params": parameter_count(subject.model), **latency[name]}
         if "gpt_forward_ms_p50" in row:
             row["act_over_gpt_forward"] = row["latency_ms_p50"] / row["gpt_forward_ms_p50"]
+        row["batch64_actions_per_s"] = batch_throughput(subject)
         row.update(training_speed(str(policy), name, device, threads, diffusion_steps, precision))
         results[name] = row
     base = results["vqbet"]
