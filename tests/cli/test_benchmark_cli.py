@@ -22,6 +22,7 @@ def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -
     assert list(report["methods"]) == ["vqbet", "bc", "bet"]  # vqbet is always the yardstick
     assert report["shapes"] == {"obs_dim": 16, "action_dim": 2, "obs_window": 3, "chunk": 1}
     assert report["train_precision"] == "fp32"
+    assert report["latency_protocol"] == {"calls": 30, "rounds": measure.BLOCKS, "warmup": 5}
     import torch
 
     host = report["host"]

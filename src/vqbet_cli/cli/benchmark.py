@@ -55,6 +55,8 @@ def benchmark(
     from vqbet_cli.bench.latency import interleaved_latency, latency_subject
     from vqbet_cli.bench.measure import (
         BLOCKS,
+        LATENCY_CALLS,
+        WARMUP,
         batch_throughput,
         parameter_count,
         training_speed,
@@ -115,6 +117,8 @@ def benchmark(
         "host": host_description(reference.device),
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
+        # How latency was timed: each method's calls split into rounds taken in turn.
+        "latency_protocol": {"calls": LATENCY_CALLS, "rounds": BLOCKS, "warmup": WARMUP},
         "train_precision": precision,
         "methods": results,
     }
