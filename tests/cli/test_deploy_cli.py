@@ -19,7 +19,10 @@ def test_deploy_in_sim_records_a_valid_store_and_reports(cli, tmp_path: Path) ->
     result = cli(*SIM, "--episodes", "2", "--max-steps", "8", "--record", rec, "--json")
     assert result.code == 0, result.stderr
     report = json.loads(result.stdout)
-    assert report["episodes"] == 2 and report["steps"] == 16 and report["sent"] == 16
+    assert report["episodes"] == 2 and report["steps"] == 16
+    # Every step sends, except that a late step (a loaded machine at 100 Hz) holding before
+    # anything was sent has nothing to resend: at most one unsent step per deadline miss.
+    assert 16 - report["deadline_misses"] <= report["sent"] <= 16
     assert [e["seed"] for e in report["per_episode"]] == [100000, 100001]
     assert report["per_episode"][0]["reason"] == "max_steps"
     assert {"p50", "p99"} <= set(report["inference_ms"]) and "final_coverage" in report[
