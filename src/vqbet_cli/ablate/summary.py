@@ -1,6 +1,6 @@
 """An ablation's results over seeds: per variant the mean of each headline metric with its
-95% interval over seeds, and the paired difference to the base; as JSON, Markdown and a
-bar chart."""
+95% interval over seeds (over the evaluation episodes when there is one seed), and the
+paired difference to the base; as JSON, Markdown and a bar chart."""
 
 from __future__ import annotations
 
@@ -20,12 +20,17 @@ RESULTS_JSON, TABLE_MD, BARS_PNG = "results.json", "table.md", "bars.png"
 
 def aggregate(arms: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]:
     """{variant: {metric: {mean, ci95_low, ci95_high, n, per_seed, delta}}} from the arms'
-    results. `delta` is the variant's value minus the base's, paired by seed."""
+    results. `delta` is the variant's value minus the base's, paired by seed.
+
+    Over several seeds the interval is Student t over them. With one seed there is nothing
+    to spread over, so the interval is the one the evaluation gave over its episodes
+    (`interval_over` says which), and the difference to the base has none."""
     by_variant: dict[str, dict[int, dict[str, Any]]] = {v: {} for v in variants}
     for arm in arms:
         by_variant[arm["variant"]][arm["seed"]] = arm
     base = by_variant[BASE]
     metrics = list(arms[0]["metrics"]) if arms else []
+    one_seed = all(len(rows) <= 1 for rows in by_variant.values())
     table: dict[str, Any] = {}
     for name in variants:
         rows = by_variant[name]
@@ -34,6 +39,8 @@ def aggregate(arms: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]
         for metric in metrics:
             values = [_number(rows[s]["metrics"].get(metric)) for s in seeds]
             stat = small_sample_interval(np.array(values))
+            if one_seed and seeds:
+                stat.update(_episode_interval(rows[seeds[0]], metric))
             stat["per_seed"] = dict(zip(map(str, seeds), values, strict=True))
             if name != BASE:
                 paired = [s for s in seeds if s in base]
@@ -45,7 +52,17 @@ def aggregate(arms: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]
                 stat["delta"] = small_sample_interval(np.array(diffs))
             entry[metric] = stat
         table[name] = entry
-    return {"metrics": metrics, "variants": table}
+    over = "episodes" if one_seed else "seeds"
+    return {"metrics": metrics, "variants": table, "interval_over": over}
+
+
+def _episode_interval(arm: dict[str, Any], metric: str) -> dict[str, float]:
+    """The 95% interval over episodes that the arm's evaluation reported for `metric`
+    (none for a metric without one, such as entropy)."""
+    reported = arm.get("summary", {}).get(metric)
+    if not isinstance(reported, dict) or "ci95_low" not in reported:
+        return {}
+    return {"ci95_low": float(reported["ci95_low"]), "ci95_high": float(reported["ci95_high"])}
 
 
 def _number(value: Any) -> float:
@@ -73,7 +90,8 @@ def table_rows(summary: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     if not metrics:
         return ["variant"], []
     main = metrics[0]
-    header = ["variant", f"{main} (95% CI over seeds)", f"Δ {main} vs base", *metrics[1:]]
+    over = summary["interval_over"]
+    header = ["variant", f"{main} (95% CI over {over})", f"Δ {main} vs base", *metrics[1:]]
     rows = []
     for name, entry in summary["variants"].items():
         rows.append(
@@ -103,14 +121,20 @@ def write_outputs(
     results = {"plan": plan, "command": command, "summary": summary, "arms": arms}
     atomic_write_text(folder / RESULTS_JSON, json.dumps(results, indent=2) + "\n")
     header, rows = table_rows(summary)
+    if summary["interval_over"] == "episodes":
+        intervals = (
+            "Intervals: over the evaluation episodes, as the evaluation reports them (one "
+            "seed gives none over seeds); the difference to the base has none."
+        )
+    else:
+        intervals = "Intervals: Student t over seeds; the difference to the base is paired by seed."
     lines = [
         f"# {title} {plan['base']}",
         "",
         f"{len(plan['seeds'])} training seed(s) ({', '.join(map(str, plan['seeds']))}) per "
         f"variant, {plan['steps']} policy training steps each, evaluated on the same "
         f"{plan['episodes']} episodes (environment seeds {plan['eval_seed']} .. "
-        f"{plan['eval_seed'] + plan['episodes'] - 1}). Intervals: Student t over seeds; the "
-        "difference to the base is paired by seed.",
+        f"{plan['eval_seed'] + plan['episodes'] - 1}). {intervals}",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -130,7 +154,7 @@ def write_outputs(
                 [e["label"] for e in entries],
                 [e[main] for e in entries],
                 main,
-                f"{main} by variant (95% CI over seeds)",
+                f"{main} by variant (95% CI over {summary['interval_over']})",
             )
         )
     return paths
