@@ -17,8 +17,9 @@ seed when its budget matches. --mask-dead-codes trains nothing: it evaluates the
 with unseen code combinations masked.
 
 Writes <base>/ablations/<id>/: table.md (mean and 95% interval over seeds, or over the
-evaluation episodes with one seed; the paired difference to the base), bars.png, results.json and a run directory per trained arm.
-Interrupted, the same command resumes where it stopped.
+evaluation episodes with one seed; the paired difference to the base), bars.png,
+results.json and a run directory per trained arm. Interrupted, the same command resumes
+where it stopped.
 
 To split a study across machines or sittings, --only ARMS (comma-separated variant names:
 base, no-residual, beta-1, ...) trains and evaluates only those arms; the table is written
