@@ -7,6 +7,9 @@ differs from the paper say so and why.
 from __future__ import annotations
 
 import dataclasses
+import math
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -56,6 +59,8 @@ class TokenizerConfig:
         )
         if not 0.0 < self.ema_decay < 1.0:
             raise UsageError("ema_decay must be in (0, 1)")
+        _rate(self, "lr")
+        _non_negative(self, "weight_decay", "commitment_weight", "dead_code_threshold")
         if not 0.0 <= self.holdout_fraction < 1.0:
             raise UsageError("holdout_fraction must be in [0, 1)")
 
@@ -91,6 +96,8 @@ class PolicyConfig:
             raise UsageError("n_embd must be a multiple of n_head")
         if self.offset_codes not in OFFSET_CODES:
             raise UsageError(f"offset_codes must be one of {', '.join(OFFSET_CODES)}")
+        _dropout(self)
+        _non_negative(self, "beta", "primary_weight", "offset_weight", "focal_gamma")
 
 
 @dataclass
@@ -133,6 +140,10 @@ class TrainConfig:
             raise UsageError("TrainConfig.eval_every must be >= 0 (0 turns evaluation off)")
         if self.eval_seed < 0:
             raise UsageError("TrainConfig.eval_seed must be >= 0")
+        _rate(self, "lr")
+        _non_negative(self, "weight_decay", "warmup_steps", "grad_clip")
+        if not 0.0 <= self.holdout_fraction < 1.0:
+            raise UsageError("TrainConfig.holdout_fraction must be in [0, 1)")
         if self.precision not in PRECISIONS:
             raise UsageError(f"TrainConfig.precision must be fp32 or bf16, not '{self.precision}'")
 
@@ -151,8 +162,7 @@ class BCConfig:
 
     def validate(self) -> None:
         _positive(self, "obs_window", "chunk", "hidden", "layers")
-        if not 0.0 <= self.dropout < 1.0:
-            raise UsageError("BCConfig.dropout must be in [0, 1)")
+        _dropout(self)
 
 
 @dataclass
@@ -187,6 +197,8 @@ class BeTConfig:
         )
         if self.n_embd % self.n_head:
             raise UsageError("BeTConfig.n_embd must be a multiple of n_head")
+        _dropout(self)
+        _non_negative(self, "focal_gamma", "offset_weight")
 
 
 @dataclass
@@ -232,24 +244,84 @@ def _positive(cfg: object, *names: str) -> None:
             raise UsageError(f"{type(cfg).__name__}.{name} must be >= 1")
 
 
+def _non_negative(cfg: object, *names: str) -> None:
+    for name in names:
+        value = getattr(cfg, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"{type(cfg).__name__}.{name} must be a finite number >= 0")
+
+
+def _rate(cfg: object, *names: str) -> None:
+    for name in names:
+        value = getattr(cfg, name)
+        if not (math.isfinite(value) and value > 0):
+            raise UsageError(f"{type(cfg).__name__}.{name} must be a finite number > 0")
+
+
+def _dropout(cfg: object) -> None:
+    if not 0.0 <= cfg.dropout < 1.0:  # type: ignore[attr-defined]
+        raise UsageError(f"{type(cfg).__name__}.dropout must be in [0, 1)")
+
+
 def to_dict(cfg: object) -> dict[str, Any]:
     return dataclasses.asdict(cfg)  # type: ignore[call-overload]
 
 
 def from_dict(cls: type[T], data: dict[str, Any] | None) -> T:
-    """Build a config from a mapping, refusing unknown fields (typos must not pass silently)."""
+    """Build a config from a mapping, refusing unknown fields and values of the wrong type.
+
+    Typos and wrong types must not pass silently: a string where a number belongs would
+    otherwise surface as a failure deep inside training.
+    """
     data = dict(data or {})
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise UsageError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
+    hints = typing.get_type_hints(cls)
     values = {}
     for name, value in data.items():
         sub = fields[name].default_factory  # type: ignore[misc]
-        if dataclasses.is_dataclass(sub) and isinstance(value, dict):
+        if dataclasses.is_dataclass(sub):
+            if not isinstance(value, dict):
+                raise UsageError(f"{cls.__name__}.{name} must be a mapping of fields")
             value = from_dict(sub, value)  # type: ignore[arg-type]
+        else:
+            value = _typed(f"{cls.__name__}.{name}", hints[name], value)
         values[name] = value
     return cls(**values)
+
+
+def _typed(label: str, hint: Any, value: Any) -> Any:
+    """`value` checked against a field's annotation (plain and optional scalars only)."""
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+    if value is None and type(None) in options:
+        return value
+    scalars = [option for option in options if option in (bool, int, float, str)]
+    if len(scalars) != 1:
+        return value  # containers and free-form mappings are checked where they are read
+    kind = scalars[0]
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise UsageError(f"{label} must be true or false, not {value!r}")
+    if kind is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise UsageError(f"{label} must be an integer, not {value!r}")
+    if kind is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return value
+        # YAML 1.1 reads 3e-4 (no dot) as a string; such a number is what was meant.
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise UsageError(f"{label} must be a number, not {value!r}")
+    if isinstance(value, str):
+        return value
+    raise UsageError(f"{label} must be a string, not {value!r}")
 
 
 def load_yaml(path: Path) -> dict[str, Any]:

@@ -36,6 +36,9 @@ def test_variants_that_change_nothing_or_a_baseline_base_are_refused() -> None:
         variants_from_options(base)
     with pytest.raises(UsageError, match="already"):
         variants_from_options(base, beta=base.policy.beta)
+    for beta in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(UsageError, match="finite number >= 0"):
+            variants_from_options(base, beta=beta)
     with pytest.raises(UsageError, match="bc"):
         variants_from_options(dataclasses.replace(base, method="bc"), beta=1.0)
     single = dataclasses.replace(base, tokenizer=dataclasses.replace(base.tokenizer, layers=1))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -73,8 +74,8 @@ def variants_from_options(
             )
         )
     if beta is not None:
-        if not beta >= 0:
-            raise UsageError("--beta must be >= 0")
+        if not (math.isfinite(beta) and beta >= 0):
+            raise UsageError("--beta must be a finite number >= 0")
         if beta == pol.beta:
             raise UsageError(f"--beta {_number(beta)}: the base already has beta {_number(beta)}")
         chosen.append(

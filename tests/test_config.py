@@ -1,0 +1,77 @@
+"""Run configs: wrong types and out-of-range values are refused with the field's name."""
+
+from __future__ import annotations
+
+import pytest
+
+from vqbet_cli.config import RunConfig, from_dict
+from vqbet_cli.errors import UsageError
+from vqbet_cli.models.baselines.diffusion import DiffusionConfig
+from vqbet_cli.models.policy import SamplingConfig
+
+
+def _load(data: dict) -> RunConfig:
+    cfg = from_dict(RunConfig, data)
+    cfg.validate()
+    return cfg
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"policy": {"n_layer": "two"}}, "PolicyConfig.n_layer must be an integer, not 'two'"),
+        ({"policy": {"n_layer": 2.5}}, "PolicyConfig.n_layer must be an integer"),
+        ({"train": {"lr": "fast"}}, "TrainConfig.lr must be a number, not 'fast'"),
+        ({"policy": {"offset": 1}}, "PolicyConfig.offset must be true or false"),
+        ({"train": {"steps": True}}, "TrainConfig.steps must be an integer"),
+        ({"policy": {"offset_codes": 3}}, "PolicyConfig.offset_codes must be a string"),
+        ({"policy": 5}, "RunConfig.policy must be a mapping"),
+    ],
+)
+def test_a_value_of_the_wrong_type_names_its_field(data: dict, message: str) -> None:
+    with pytest.raises(UsageError, match=message):
+        from_dict(RunConfig, data)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"policy": {"dropout": 1.5}}, r"PolicyConfig.dropout must be in \[0, 1\)"),
+        ({"policy": {"beta": -1.0}}, "PolicyConfig.beta must be a finite number >= 0"),
+        ({"policy": {"offset_weight": float("inf")}}, "PolicyConfig.offset_weight"),
+        ({"train": {"lr": 0.0}}, "TrainConfig.lr must be a finite number > 0"),
+        ({"train": {"lr": float("nan")}}, "TrainConfig.lr"),
+        ({"train": {"grad_clip": -1.0}}, "TrainConfig.grad_clip"),
+        ({"train": {"holdout_fraction": 1.0}}, "TrainConfig.holdout_fraction"),
+        ({"tokenizer": {"lr": -3e-3}}, "TokenizerConfig.lr"),
+        ({"tokenizer": {"commitment_weight": float("nan")}}, "TokenizerConfig.commitment"),
+        ({"bet": {"dropout": -0.1}}, "BeTConfig.dropout"),
+        ({"bc": {"dropout": 1.0}}, "BCConfig.dropout"),
+    ],
+)
+def test_a_value_out_of_range_is_refused(data: dict, message: str) -> None:
+    with pytest.raises(UsageError, match=message):
+        _load(data)
+
+
+def test_well_typed_values_load_as_written() -> None:
+    cfg = _load(
+        {
+            "policy": {"n_layer": 4, "offset_weight": 10, "autoregressive": True},
+            "train": {"lr": "3e-4", "grad_clip": 0},  # YAML 1.1 reads 3e-4 as a string
+        }
+    )
+    assert cfg.policy.n_layer == 4 and cfg.policy.autoregressive is True
+    # An integer where a number belongs stays as written, so saved configs hash the same.
+    assert cfg.policy.offset_weight == 10 and isinstance(cfg.policy.offset_weight, int)
+    assert cfg.train.lr == pytest.approx(3e-4) and isinstance(cfg.train.lr, float)
+    assert cfg.train.grad_clip == 0
+
+
+def test_optional_fields_take_none_or_their_type() -> None:
+    assert from_dict(SamplingConfig, {"action_horizon": None}).action_horizon is None
+    assert from_dict(SamplingConfig, {"action_horizon": 4}).action_horizon == 4
+    with pytest.raises(UsageError, match="SamplingConfig.action_horizon must be an integer"):
+        from_dict(SamplingConfig, {"action_horizon": "four"})
+    with pytest.raises(UsageError, match="DiffusionConfig.hidden must be an integer"):
+        from_dict(DiffusionConfig, {"hidden": "wide"})
