@@ -47,6 +47,9 @@ def test_a_value_of_the_wrong_type_names_its_field(data: dict, message: str) -> 
         ({"tokenizer": {"commitment_weight": float("nan")}}, "TokenizerConfig.commitment"),
         ({"bet": {"dropout": -0.1}}, "BeTConfig.dropout"),
         ({"bc": {"dropout": 1.0}}, "BCConfig.dropout"),
+        ({"train": {"seed": -1}}, "TrainConfig.seed must be a finite number >= 0"),
+        ({"tokenizer": {"seed": -1}}, "TokenizerConfig.seed"),
+        ({"bet": {"kmeans_seed": -1}}, "BeTConfig.kmeans_seed"),
     ],
 )
 def test_a_value_out_of_range_is_refused(data: dict, message: str) -> None:

@@ -60,7 +60,7 @@ class TokenizerConfig:
         if not 0.0 < self.ema_decay < 1.0:
             raise UsageError("ema_decay must be in (0, 1)")
         _rate(self, "lr")
-        _non_negative(self, "weight_decay", "commitment_weight", "dead_code_threshold")
+        _non_negative(self, "weight_decay", "commitment_weight", "dead_code_threshold", "seed")
         if not 0.0 <= self.holdout_fraction < 1.0:
             raise UsageError("holdout_fraction must be in [0, 1)")
 
@@ -141,7 +141,7 @@ class TrainConfig:
         if self.eval_seed < 0:
             raise UsageError("TrainConfig.eval_seed must be >= 0")
         _rate(self, "lr")
-        _non_negative(self, "weight_decay", "warmup_steps", "grad_clip")
+        _non_negative(self, "weight_decay", "warmup_steps", "grad_clip", "seed")
         if not 0.0 <= self.holdout_fraction < 1.0:
             raise UsageError("TrainConfig.holdout_fraction must be in [0, 1)")
         if self.precision not in PRECISIONS:
@@ -198,7 +198,7 @@ class BeTConfig:
         if self.n_embd % self.n_head:
             raise UsageError("BeTConfig.n_embd must be a multiple of n_head")
         _dropout(self)
-        _non_negative(self, "focal_gamma", "offset_weight")
+        _non_negative(self, "focal_gamma", "offset_weight", "kmeans_seed")
 
 
 @dataclass

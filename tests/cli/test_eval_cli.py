@@ -81,3 +81,24 @@ def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
     assert result.code == 2
     bad = cli("rollout", "--policy", "zoo:blockpush", "--video", "x.avi")
     assert bad.code == 2 and "gif" in bad.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("eval", "--episodes", "1", "--seed", "-1"), "--seed must be >= 0"),
+        (("eval", "--episodes", "1", "--sample-seed", "-1"), "--sample-seed must be >= 0"),
+        (("eval", "--episodes", "1", "--threads", "0"), "--threads must be >= 1"),
+        (("eval", "--episodes", "1", "--temperature", "nan"), "temperature must be a finite"),
+        (("rollout", "--out", "r.zarr", "--seed", "-1"), "--seed must be >= 0"),
+        (("rollout", "--out", "r.zarr", "--episodes", "0"), "--episodes must be >= 1"),
+    ],
+)
+def test_a_seed_count_or_temperature_out_of_range_is_one_line(
+    cli, in_tmp: Path, args: tuple[str, ...], message: str
+) -> None:
+    result = cli(*args, "--policy", "zoo:blockpush")
+    assert result.code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"error: {message}")
+    assert not (in_tmp / "r.zarr").exists() and not (in_tmp / "eval").exists()

@@ -96,6 +96,12 @@ def test_collect_refuses_to_overwrite(tmp_path: Path) -> None:
     assert collect_episodes("line", out, 3, seed=50, force=True).episodes == 3
 
 
+def test_collect_refuses_a_negative_seed_before_writing(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="--seed must be >= 0"):
+        collect_episodes("line", tmp_path / "neg.zarr", 2, seed=-1)
+    assert not list(tmp_path.iterdir())
+
+
 def test_interrupted_collect_keeps_finished_episodes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

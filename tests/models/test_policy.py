@@ -113,3 +113,16 @@ def test_observations_of_another_size_are_refused_in_words() -> None:
     policy.reset(2)
     with pytest.raises(UsageError, match=r"call reset\(batch_size\) first"):
         policy.act_batch(np.zeros((3, 16)))
+
+
+@pytest.mark.parametrize("temperature", [-1.0, float("nan"), float("inf")])
+def test_a_temperature_that_is_not_a_finite_number_at_least_0_is_refused(
+    temperature: float,
+) -> None:
+    with pytest.raises(UsageError, match="temperature must be a finite number >= 0"):
+        Policy(_CountingModel(4), {}, SamplingConfig(temperature=temperature))
+
+
+def test_a_negative_sampling_seed_is_refused() -> None:
+    with pytest.raises(UsageError, match="sampling seed must be >= 0"):
+        Policy(_CountingModel(4), {}, SamplingConfig(seed=-1))

@@ -204,3 +204,18 @@ def test_non_finite_actions_stop_the_robot(tmp_path: Path) -> None:
     store = EpisodeStore.open(tmp_path / "rec.zarr")
     assert store.n_steps == 2
     assert STOP_REASONS[int(store.meta("stop_reason")[0])] == "error"
+
+
+@pytest.mark.parametrize(
+    ("cfg", "message"),
+    [
+        ({"seed": -1}, "--seed must be >= 0"),
+        ({"watchdog_s": 0.0}, "--watchdog must be > 0"),
+        ({"max_seconds": float("nan")}, "--max-seconds must be > 0"),
+    ],
+)
+def test_loop_options_out_of_range_are_refused_by_their_option(
+    cfg: dict[str, object], message: str
+) -> None:
+    with pytest.raises(UsageError, match=message):
+        LoopConfig(**cfg).validate()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import command_line, err, out, print_json
+from vqbet_cli.cli.common import command_line, err, out, print_json, require_at_least
 
 HELP = """Train variants of a run (the paper's ablations) with the same budget and compare them.
 
@@ -82,6 +82,8 @@ def ablate(
         raise UsageError("--seeds and --episodes must be >= 1")
     if steps is not None and steps < 1:
         raise UsageError("--steps must be >= 1")
+    require_at_least(0, eval_seed=eval_seed)
+    require_at_least(1, threads=threads)
     if name is not None and (not name or "/" in name or name.startswith(".")):
         raise UsageError("--name must be a plain folder name")
     if threads is not None:

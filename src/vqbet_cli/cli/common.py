@@ -8,7 +8,20 @@ from typing import Any
 
 from vqbet_cli.console import err, out, progress_bar
 
-__all__ = ["err", "out", "print_json", "progress_bar"]
+__all__ = ["err", "out", "print_json", "progress_bar", "require_at_least"]
+
+
+def require_at_least(minimum: int, **options: int | None) -> None:
+    """Refuse an integer option below `minimum` in the option's own name (None: not given).
+
+    Seeds reach numpy and gymnasium, which reject negatives deep inside a run; thread counts
+    reach torch, which does the same for 0.
+    """
+    from vqbet_cli.errors import UsageError
+
+    for name, value in options.items():
+        if value is not None and value < minimum:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= {minimum}")
 
 
 def print_json(payload: Any) -> None:

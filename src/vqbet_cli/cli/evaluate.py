@@ -10,7 +10,15 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import MASK_HELP, command_line, err, out, print_json, progress_bar
+from vqbet_cli.cli.common import (
+    MASK_HELP,
+    command_line,
+    err,
+    out,
+    print_json,
+    progress_bar,
+    require_at_least,
+)
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
@@ -132,6 +140,8 @@ def evaluate(
         raise UsageError("--episodes must be >= 1")
     if batch < 1 or workers < 1:
         raise UsageError("--batch and --workers must be >= 1")
+    require_at_least(0, seed=seed, sample_seed=sample_seed)
+    require_at_least(1, threads=threads)
     if threads is not None:
         import torch
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import MASK_HELP, out, progress_bar
+from vqbet_cli.cli.common import MASK_HELP, out, progress_bar, require_at_least
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
 
@@ -58,6 +58,8 @@ def rollout(
 
     if dest is None and video is None:
         raise UsageError("pass --out (an episode store), --video, or both")
+    require_at_least(1, episodes=episodes)
+    require_at_least(0, seed=seed, sample_seed=sample_seed)
     if dest is not None:
         ensure_writable_target(dest, force)
     if video is not None:

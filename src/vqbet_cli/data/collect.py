@@ -186,6 +186,8 @@ def collect_episodes(
         raise UsageError("--noise must be a finite number >= 0")
     if workers < 1:
         raise UsageError("--workers must be >= 1")
+    if seed < 0:
+        raise UsageError("--seed must be >= 0")
     out = Path(out)
     expert_factory(env_name)
     check_mistakes(env_name, mistakes)

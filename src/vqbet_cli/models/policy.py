@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,8 +40,10 @@ class SamplingConfig:
     def validate(self, chunk: int) -> None:
         if self.chunk_mode not in CHUNK_MODES:
             raise UsageError(f"chunk mode must be one of {', '.join(CHUNK_MODES)}")
-        if self.temperature < 0:
-            raise UsageError("temperature must be >= 0")
+        if not (math.isfinite(self.temperature) and self.temperature >= 0):
+            raise UsageError("temperature must be a finite number >= 0")
+        if self.seed < 0:
+            raise UsageError("the sampling seed must be >= 0")
         if self.action_horizon is not None and not 1 <= self.action_horizon <= chunk:
             raise UsageError(f"action horizon must be between 1 and the chunk length {chunk}")
 

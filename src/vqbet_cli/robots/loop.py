@@ -50,16 +50,25 @@ class LoopConfig:
     def validate(self) -> None:
         if not self.hz > 0:
             raise UsageError("--hz must be > 0")
+        if self.seed < 0:
+            raise UsageError("--seed must be >= 0")
         if self.episodes < 1:
             raise UsageError("--episodes must be >= 1")
         if self.on_miss not in MISS_POLICIES:
             raise UsageError(f"--on-miss must be one of {', '.join(MISS_POLICIES)}")
         if self.max_misses < 1:
             raise UsageError("--max-misses must be >= 1")
-        for name in ("max_seconds", "max_steps", "deadline_s", "watchdog_s"):
+        # Each limit under the name a user sets it by (deadline_s is the library's alone).
+        limits = {
+            "max_seconds": "--max-seconds",
+            "max_steps": "--max-steps",
+            "deadline_s": "deadline_s",
+            "watchdog_s": "--watchdog",
+        }
+        for name, option in limits.items():
             value = getattr(self, name)
             if value is not None and not value > 0:
-                raise UsageError(f"{name.replace('_', '-')} must be > 0")
+                raise UsageError(f"{option} must be > 0")
         if self.watchdog_timeout <= self.period:
             raise UsageError("the watchdog timeout must be longer than one control period")
 
