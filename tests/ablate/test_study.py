@@ -76,6 +76,30 @@ def test_only_runs_the_named_arms_and_a_second_pass_completes_the_study(base_run
     assert (study.arm_dir(study.variants[1], 0) / "result.json").read_text() == bc_result
 
 
+def test_a_result_copied_from_another_study_or_damaged_is_refused(base_run: Path) -> None:
+    import dataclasses
+    import shutil
+
+    from vqbet_cli.ablate.study import prepare, run_study
+    from vqbet_cli.errors import UsageError
+
+    study = _study(base_run, ["bc"], "one-episode")
+    run_study(study)
+    longer = dataclasses.replace(study, folder=base_run / "comparisons" / "two", episodes=2)
+    prepare(longer, force=False)
+    shutil.copytree(study.folder / "arms", longer.folder / "arms")
+    with pytest.raises(
+        UsageError,
+        match=r"base-s0/result.json: the result of another study "
+        r"\(base, seed 0, 12 steps, 1 episode from seed 100000; this study: "
+        r"base, seed 0, 12 steps, 2 episodes",
+    ):
+        run_study(longer)
+    (study.arm_dir(study.variants[1], 0) / "result.json").write_text("{not json")
+    with pytest.raises(UsageError, match=r"bc-s0/result.json: not an arm's result"):
+        run_study(study)
+
+
 def _train_bc(cli, run: str, *extra: str) -> Path:
     args = ["train", "--method", "bc", "--data", "demos.zarr", "--run", run]
     result = cli(*args, "--config", "tiny.yaml", "--device", "cpu", *extra)

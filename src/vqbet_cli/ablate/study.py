@@ -139,7 +139,7 @@ def run_study(
     for index, (variant, seed) in enumerate(arms):
         result_path = study.arm_dir(variant, seed) / RESULT
         if result_path.exists():
-            results.append(json.loads(result_path.read_text()))
+            results.append(_stored_result(study, variant, seed, result_path))
             continue
         if only is not None and variant.name not in only:
             continue
@@ -154,6 +154,37 @@ def run_study(
         atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
         results.append(result)
     return results
+
+
+def _stored_result(study: Study, variant: Variant, seed: int, path: Path) -> dict[str, Any]:
+    """An arm's saved result, checked against the study: arm folders are copied between
+    machines and sittings, and one from another study must not enter the table unseen."""
+    try:
+        result = json.loads(path.read_text())
+        summary = result["summary"]
+        found = _evaluated_as(
+            result["variant"],
+            result["seed"],
+            summary["episodes"],
+            summary["seed0"],
+            result.get("training", {}).get("steps", study.steps),
+        )
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(
+            f"{path}: not an arm's result ({exc}); delete it to evaluate the arm again"
+        ) from exc
+    wanted = _evaluated_as(variant.name, seed, study.episodes, study.eval_seed, study.steps)
+    if found != wanted:
+        raise UsageError(
+            f"{path}: the result of another study ({found}; this study: {wanted}); delete it "
+            "to evaluate the arm again"
+        )
+    return result
+
+
+def _evaluated_as(name: str, seed: int, episodes: int, seed0: int, steps: int) -> str:
+    plural = "" if episodes == 1 else "s"
+    return f"{name}, seed {seed}, {steps} steps, {episodes} episode{plural} from seed {seed0}"
 
 
 def _trained_arm(
