@@ -315,6 +315,10 @@ def test_unreachable_url(tmp_path: Path) -> None:
     with pytest.raises(NetworkError, match=rf"download of {re.escape(url)} failed: connection"):
         download_dataset("pusht", tmp_path, url=url)
     assert not (tmp_path / STORE_NAME).exists()
+    # An output folder the failed download would have created is not left behind empty.
+    with pytest.raises(NetworkError):
+        download_dataset("pusht", tmp_path / "new" / "data", url=url)
+    assert not (tmp_path / "new").exists()
 
 
 def test_http_error(tmp_path: Path, server: Server) -> None:

@@ -355,6 +355,8 @@ def download_dataset(
     source = url or dataset.url
     expected = sha256 or dataset.archive_sha256
     archive = out_dir / DOWNLOADS_DIR / _archive_name(source, dataset.name)
+    # Folders this call creates; a failure leaves none of them behind empty.
+    created = [p for p in (out_dir, *out_dir.parents) if not p.exists()]
     try:
         transfer = _transfer(
             source,
@@ -366,6 +368,8 @@ def download_dataset(
         )
     except (NetworkError, ArtifactError):
         _remove_empty(archive.parent)  # only if no .part was kept for a resume
+        for folder in created:  # innermost first
+            _remove_empty(folder)
         raise
 
     try:
