@@ -95,6 +95,17 @@ def test_bad_npz_files(tmp_path: Path, arrays: dict, message: str) -> None:
     assert not (tmp_path / "o.zarr").exists()
 
 
+@pytest.mark.parametrize("content", [b"garbage\n", b"\x80\x04K\x01."])  # text, a pickle
+def test_a_file_that_is_not_an_npz_archive_is_named_so(tmp_path: Path, content: bytes) -> None:
+    (tmp_path / "d.npz").write_bytes(content)
+    with pytest.raises(DataError, match=r"d.npz: not an .npz archive \(a zip of .npy arrays"):
+        import_npz(tmp_path / "d.npz", tmp_path / "o.zarr")
+    np.save(tmp_path / "one.npy", np.zeros(3))  # a single array is not an archive either
+    with pytest.raises(DataError, match="not an .npz archive"):
+        import_npz(tmp_path / "one.npy", tmp_path / "o.zarr")
+    assert not (tmp_path / "o.zarr").exists()
+
+
 def test_unknown_format() -> None:
     with pytest.raises(UnknownNameError, match="unknown import format 'hdf5'"):
         get_importer("hdf5")

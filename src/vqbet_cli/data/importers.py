@@ -6,6 +6,7 @@ temporary folder that becomes the destination only when everything succeeded.
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,6 +115,11 @@ def import_npz(
     ensure_writable_target(dest, force)
     if not source.is_file():
         raise DataError(f"{source}: no such file")
+    # Anything but a zip would reach numpy's .npy or pickle readers, whose errors mislead.
+    if not zipfile.is_zipfile(source):
+        raise DataError(
+            f"{source}: not an .npz archive (a zip of .npy arrays, as numpy.savez writes)"
+        )
     try:
         with np.load(source, allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}
