@@ -92,6 +92,7 @@ def test_bad_inputs_to_train_and_eval(cli, tmp_path: Path, tiny) -> None:
     result = cli("train", "--stage", "gpt", "--run", empty_run)
     _one_line_error(result, 4)
     assert "no tokenizer" in result.stderr
+    assert (empty_run / "config.yaml").exists()  # a run that was there before is kept
     result = cli("eval", "--policy", "zoo:nonexistent", "--env", "pusht")
     _one_line_error(result, 2)
     assert "unknown zoo model 'nonexistent'" in result.stderr
@@ -100,6 +101,25 @@ def test_bad_inputs_to_train_and_eval(cli, tmp_path: Path, tiny) -> None:
     assert "no trained policy" in result.stderr
     result = cli("train", "--stage", "gpt", "--run", tmp_path / "missing")
     _one_line_error(result, 2)
+
+
+def test_a_run_that_fails_before_training_leaves_no_run_behind(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data, config = tiny
+    monkeypatch.chdir(tmp_path)
+    good = cli("train", "--stage", "all", "--data", data, "--run", "runs/good", "--config", config)
+    assert good.code == 0, good.stderr
+    (chunk,) = (p for p in (data / "data" / "action").iterdir() if not p.name.startswith("."))
+    chunk.write_bytes(b"\xff" * 64)  # a damaged chunk: found when training reads the data
+    for args in (("tokenize", "--run", "runs/fresh"), ("train", "--stage", "all")):
+        result = cli(*args, "--data", data, "--config", config)
+        assert result.code == 3 and "Traceback" not in result.stderr
+        assert result.stderr.splitlines()[-1].startswith("error: data/action: cannot decode")
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["good"]
+    # ... so the newest run is still the one that trained.
+    result = cli("eval", "--env", "pusht", "--episodes", "1", "--json")
+    assert "using the newest run: runs/good" in result.stderr
 
 
 def test_corrupt_weights_are_refused_on_the_command_line(cli, tmp_path: Path, tiny) -> None:

@@ -107,12 +107,17 @@ def run_stages(
     """Resolve the run, config and method, then train the requested stages in order."""
     import dataclasses
 
-    from vqbet_cli.artifacts import atomic_write_text, ensure_writable_target
+    from vqbet_cli.artifacts import ensure_writable_target
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
-    from vqbet_cli.train.runs import POLICY, TOKENIZER, new_run_dir, save_run_config
-    from vqbet_cli.train.stages import train_policy, train_tokenizer
+    from vqbet_cli.train.runs import (
+        POLICY,
+        TOKENIZER,
+        discard_empty_run,
+        new_run_dir,
+        save_run_config,
+    )
 
     # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
     # run need not exist yet.
@@ -145,7 +150,23 @@ def run_stages(
             ensure_writable_target(run / TOKENIZER / "manifest.json", force)
         if stage in ("gpt", "all"):
             ensure_writable_target(run / POLICY / "manifest.json", force)
+    created = not run.exists()
     save_run_config(run, cfg)
+    try:
+        _train_stages(run, cfg, device, resume, tokenizer_stage, stage)
+    except BaseException:
+        if created:
+            discard_empty_run(run)
+        raise
+
+
+def _train_stages(
+    run: Path, cfg: Any, device: str, resume: bool, tokenizer_stage: bool, stage: str
+) -> None:
+    from vqbet_cli.artifacts import atomic_write_text
+    from vqbet_cli.train.runs import POLICY
+    from vqbet_cli.train.stages import train_policy, train_tokenizer
+
     summary: dict[str, Any] = {"run": str(run)}
     if tokenizer_stage:
         metrics = train_tokenizer(run, cfg, device, resume=resume)

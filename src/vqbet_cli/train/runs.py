@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -29,6 +30,17 @@ def new_run_dir(name: str | None, data: Path, root: Path = RUNS_ROOT) -> Path:
 def save_run_config(run: Path, cfg: RunConfig) -> None:
     run.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run / "config.yaml", dump_yaml(to_dict(cfg)))
+
+
+def discard_empty_run(run: Path) -> None:
+    """Remove a run directory that holds nothing but its config.
+
+    A command that created the run and failed before training wrote anything (bad data, a
+    refused device) would otherwise leave it behind, and it would pass for the newest run.
+    """
+    entries = list(run.iterdir()) if run.is_dir() else []
+    if [e.name for e in entries] == ["config.yaml"]:
+        shutil.rmtree(run)
 
 
 def load_run_config(run: Path) -> RunConfig:
