@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from vqbet_cli.cli.common import err, out
+
+if TYPE_CHECKING:
+    from vqbet_cli.config import RunConfig
 
 HELP = """Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt) or both (all).
 
@@ -161,8 +164,9 @@ def run_stages(
 
 
 def _train_stages(
-    run: Path, cfg: Any, device: str, resume: bool, tokenizer_stage: bool, stage: str
+    run: Path, cfg: RunConfig, device: str, resume: bool, tokenizer_stage: bool, stage: str
 ) -> None:
+    """Train the chosen stages of `run` and write its summary."""
     from vqbet_cli.artifacts import atomic_write_text
     from vqbet_cli.train.runs import POLICY
     from vqbet_cli.train.stages import train_policy, train_tokenizer
