@@ -96,6 +96,11 @@ def test_keep_rows_continues_the_kept_streams(blockpush_policy) -> None:
     assert np.array_equal(kept[0], alone[0])
 
 
+def test_negative_seeds_are_refused_before_any_environment_starts(blockpush_policy) -> None:
+    with pytest.raises(VqbetError, match=r"episode seeds must be >= 0 \(got -3\)"):
+        run_episodes(blockpush_policy, "blockpush", [4, -3])
+
+
 def test_worker_failures_are_reported() -> None:
     with EnvGroup("blockpush", 2, workers=2) as envs:
         envs.reset([0, 1])

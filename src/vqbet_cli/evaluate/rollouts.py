@@ -76,6 +76,9 @@ def run_episodes(
     depend on `batch_size` or `workers`: batch_size 1 is plain sequential evaluation."""
     if batch_size < 1 or workers < 1:
         raise UsageError("batch size and workers must be >= 1")
+    if seeds and min(seeds) < 0:
+        # Caught here so library callers get the same line as the CLI, not gymnasium's error.
+        raise UsageError(f"episode seeds must be >= 0 (got {min(seeds)})")
     timing = timing if timing is not None else Timing()
     results: list[Episode] = []
     for begin in range(0, len(seeds), batch_size):
