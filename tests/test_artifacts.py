@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from vqbet_cli.artifacts import atomic_directory, atomic_write_text, ensure_writable_target
-from vqbet_cli.errors import OutputExistsError
+from vqbet_cli.errors import OutputExistsError, UsageError
 
 
 def test_atomic_write_replaces_whole_files_and_leaves_no_temporaries(tmp_path: Path) -> None:
@@ -44,6 +44,15 @@ def test_existing_output_needs_force(tmp_path: Path) -> None:
     with pytest.raises(OutputExistsError, match="--force"):
         ensure_writable_target(tmp_path / "x", force=False)
     ensure_writable_target(tmp_path / "x", force=True)
+
+
+def test_an_output_where_nothing_can_be_written_is_refused_first(tmp_path: Path) -> None:
+    (tmp_path / "a-file").write_text("kept")
+    with pytest.raises(UsageError, match=r"cannot write in .*a-file \(Not a directory\)"):
+        ensure_writable_target(tmp_path / "a-file" / "new" / "store.zarr", force=False)
+    ensure_writable_target(tmp_path / "new" / "deeper" / "store.zarr", force=False)
+    assert not (tmp_path / "new").exists()  # the check creates nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
 
 
 def test_atomic_writes_get_the_usual_file_mode(tmp_path) -> None:

@@ -10,14 +10,25 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from vqbet_cli.errors import OutputExistsError
+from vqbet_cli.errors import OutputExistsError, UsageError
 
 
 def ensure_writable_target(path: Path, force: bool) -> None:
-    """Refuse an existing output unless the user asked to replace it."""
+    """Refuse an existing output unless the user asked to replace it, and an output where
+    nothing can be written (permissions, a read-only or virtual file system), before any
+    work is done for it."""
     path = Path(path)
     if path.exists() and not force:
         raise OutputExistsError(f"{path} already exists; pass --force to replace it")
+    ancestor = path.absolute().parent
+    while not ancestor.exists():  # the folders a write would create
+        ancestor = ancestor.parent
+    try:
+        # A real write, not os.access: root passes access checks on read-only mounts too.
+        with tempfile.TemporaryFile(dir=ancestor):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write in {ancestor} ({exc.strerror})") from None
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

@@ -57,6 +57,14 @@ def test_every_command_has_help_with_an_example(cli, path: list[str]) -> None:
         assert "Example:" in result.stdout
 
 
+@pytest.mark.parametrize("group", [[], ["data"], ["zoo"]], ids=lambda p: " ".join(p) or "vqbet")
+def test_a_group_without_its_command_shows_help_and_no_empty_error(cli, group) -> None:
+    result = cli(*group)
+    assert result.code == 2
+    assert "Usage:" in result.stdout
+    assert "error" not in result.stderr
+
+
 def test_help_imports_no_heavy_module() -> None:
     """`--help` must stay fast: the command bodies import the heavy libraries, not the app."""
     script = (
@@ -78,6 +86,18 @@ def test_usage_errors_are_one_line_with_exit_code_2(cli) -> None:
     assert result.stderr.count("\n") == 1
     result = cli("frobnicate")
     assert result.code == 2 and "No such command" in result.stderr
+
+
+def test_a_refused_read_or_write_is_one_line_with_exit_code_74(cli, monkeypatch) -> None:
+    import vqbet_cli.cli.app as app_module
+
+    def disk_full(**_: object) -> None:
+        raise OSError(28, "No space left on device", "/data/out.zarr")
+
+    monkeypatch.setattr(app_module, "app", disk_full)
+    result = cli("data", "inspect", "x")
+    assert result.code == 74
+    assert result.stderr == "error: /data/out.zarr: No space left on device\n"
 
 
 def test_version(cli) -> None:

@@ -76,6 +76,15 @@ def test_rollout_writes_a_gif(cli, in_tmp: Path) -> None:
     assert again.code == 5
 
 
+def test_rollout_refuses_an_output_it_cannot_write_before_rolling_out(cli, in_tmp: Path) -> None:
+    (in_tmp / "a-file").write_text("")
+    result = cli("rollout", "--policy", "zoo:blockpush", "--out", "a-file/r.zarr")
+    assert result.code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("error: a-file/r.zarr: cannot write in") and "Not a directory" in line
+    assert "rolling out" not in result.stderr
+
+
 def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
     result = cli("rollout", "--policy", "zoo:blockpush")
     assert result.code == 2
@@ -92,6 +101,7 @@ def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
         (("eval", "--episodes", "1", "--temperature", "nan"), "temperature must be a finite"),
         (("rollout", "--out", "r.zarr", "--seed", "-1"), "--seed must be >= 0"),
         (("rollout", "--out", "r.zarr", "--episodes", "0"), "--episodes must be >= 1"),
+        (("rollout", "--out", "r.zarr", "--threads", "0"), "--threads must be >= 1"),
     ],
 )
 def test_a_seed_count_or_temperature_out_of_range_is_one_line(

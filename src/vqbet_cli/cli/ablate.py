@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vqbet_cli.cli.common import command_line, err, out, print_json, require_at_least
+from vqbet_cli.cli.threads import use_threads
 
 HELP = """Train variants of a run (the paper's ablations) with the same budget and compare them.
 
@@ -83,13 +84,9 @@ def ablate(
     if steps is not None and steps < 1:
         raise UsageError("--steps must be >= 1")
     require_at_least(0, eval_seed=eval_seed)
-    require_at_least(1, threads=threads)
     if name is not None and (not name or "/" in name or name.startswith(".")):
         raise UsageError("--name must be a plain folder name")
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
+    use_threads(threads)
     base = resolve_run(run)
     base_cfg = load_run_config(base)
     located = locate_data(base_cfg.data, base)

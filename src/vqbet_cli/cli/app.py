@@ -29,6 +29,7 @@ from vqbet_cli.cli.helptext import reflow_app
 from vqbet_cli.errors import VqbetError
 
 INTERNAL_ERROR = 70
+SYSTEM_IO_ERROR = 74  # sysexits' EX_IOERR
 INTERRUPTED = 130
 
 app = typer.Typer(
@@ -87,9 +88,14 @@ def run(argv: list[str] | None = None) -> int:
         return _fail("interrupted", INTERRUPTED)
     except typer.TyperException as exc:  # option parsing: typer's own (vendored click) errors
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
-        return _fail(message, int(getattr(exc, "exit_code", 2)))
+        code = int(getattr(exc, "exit_code", 2))
+        # A group called without its command has printed its help: no error line to add.
+        return _fail(message, code) if message.strip() else code
     except KeyboardInterrupt as exc:
         return _fail(str(exc) or "interrupted", INTERRUPTED)
+    except OSError as exc:  # the system refused a read or write: a full disk, permissions
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}{exc.strerror or exc}", SYSTEM_IO_ERROR)
     except Exception as exc:  # a bug: still one line, with a way to get the details
         if os.environ.get("VQBET_DEBUG"):
             traceback.print_exc()

@@ -6,7 +6,8 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, print_json
+from vqbet_cli.cli.common import err, out, print_json, require_at_least
+from vqbet_cli.cli.threads import warn_if_busy_for_timing
 
 HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
 
@@ -77,9 +78,9 @@ def benchmark(
     if diffusion_steps < 1:
         raise UsageError("--diffusion-steps must be >= 1")
     if threads is not None:
-        if threads < 1:
-            raise UsageError("--threads must be >= 1")
+        require_at_least(1, threads=threads)
         torch.set_num_threads(threads)
+    warn_if_busy_for_timing()
     reference = load_policy(policy, device=device)
     check_precision(precision, reference.device)
     subjects = {

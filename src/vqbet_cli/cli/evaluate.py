@@ -19,6 +19,7 @@ from vqbet_cli.cli.common import (
     progress_bar,
     require_at_least,
 )
+from vqbet_cli.cli.threads import use_threads
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
@@ -141,11 +142,7 @@ def evaluate(
     if batch < 1 or workers < 1:
         raise UsageError("--batch and --workers must be >= 1")
     require_at_least(0, seed=seed, sample_seed=sample_seed)
-    require_at_least(1, threads=threads)
-    if threads is not None:
-        import torch
-
-        torch.set_num_threads(threads)
+    use_threads(threads)
     from vqbet_cli.train.stages import parse_checkpoint
 
     step = parse_checkpoint(checkpoint)

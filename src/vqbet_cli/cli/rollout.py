@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vqbet_cli.cli.common import MASK_HELP, out, progress_bar, require_at_least
+from vqbet_cli.cli.threads import use_threads
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
 
@@ -48,6 +49,7 @@ def rollout(
         help="Also write the episodes as a video (.mp4 or .gif) with step, score and codes.",
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
+    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     from vqbet_cli.artifacts import ensure_writable_target
@@ -60,6 +62,7 @@ def rollout(
         raise UsageError("pass --out (an episode store), --video, or both")
     require_at_least(1, episodes=episodes)
     require_at_least(0, seed=seed, sample_seed=sample_seed)
+    use_threads(threads)
     if dest is not None:
         ensure_writable_target(dest, force)
     if video is not None:
