@@ -122,6 +122,17 @@ def test_a_run_that_fails_before_training_leaves_no_run_behind(
     assert "using the newest run: runs/good" in result.stderr
 
 
+def test_a_config_refused_before_a_new_run_is_made_announces_no_run(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data, config = tiny
+    monkeypatch.chdir(tmp_path)
+    result = cli("tokenize", "--data", data, "--config", config, "--steps", "-5")
+    _one_line_error(result, 2)  # the error alone: no "new run" line for a run never made
+    assert "steps must be >= 1" in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
 def test_corrupt_weights_are_refused_on_the_command_line(cli, tmp_path: Path, tiny) -> None:
     data, config = tiny
     run = tmp_path / "r"
