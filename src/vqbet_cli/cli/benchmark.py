@@ -80,7 +80,6 @@ def benchmark(
     if threads is not None:
         require_at_least(1, threads=threads)
         torch.set_num_threads(threads)
-    warn_if_busy_for_timing()
     reference = load_policy(policy, device=device)
     check_precision(precision, reference.device)
     subjects = {
@@ -89,6 +88,7 @@ def benchmark(
         else baseline_policy(name, reference, device, diffusion_steps)
         for name in names
     }
+    warn_if_busy_for_timing()  # once every option is accepted, just before the timing
     with progress_bar("timing act() of every method", BLOCKS * len(names)) as bar:
         latency = interleaved_latency(
             {name: latency_subject(subject) for name, subject in subjects.items()},
