@@ -24,8 +24,17 @@ def _one_line_error(result, code: int) -> None:
 def test_tokenize_train_eval_rollout_end_to_end(cli, tmp_path: Path, tiny) -> None:
     data, config = tiny
     run = tmp_path / "runs" / "e2e"
-    result = cli("tokenize", "--data", data, "--run", run, "--config", config, "--device", "cpu")
+    import torch
+
+    before = torch.get_num_threads()
+    result = cli(
+        "tokenize", "--data", data, "--run", run, "--config", config, "--device", "cpu",
+        "--threads", "1",
+    )  # fmt: skip
+    threads_used = torch.get_num_threads()
+    torch.set_num_threads(before)
     assert result.code == 0, result.stderr
+    assert threads_used == 1
     assert "tokenizer holdout: L1" in result.stdout
     result = cli("train", "--stage", "gpt", "--run", run, "--device", "cpu")
     assert result.code == 0, result.stderr
@@ -131,6 +140,19 @@ def test_a_config_refused_before_a_new_run_is_made_announces_no_run(
     _one_line_error(result, 2)  # the error alone: no "new run" line for a run never made
     assert "steps must be >= 1" in result.stderr
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("command", ["tokenize", "train", "quickstart"])
+def test_zero_threads_are_refused_before_anything_is_made(
+    cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch, command: str
+) -> None:
+    data, config = tiny
+    monkeypatch.chdir(tmp_path)
+    args = ("--out", "qs") if command == "quickstart" else ("--data", data, "--config", config)
+    result = cli(command, *args, "--threads", "0")
+    _one_line_error(result, 2)
+    assert "--threads must be >= 1" in result.stderr
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "qs").exists()
 
 
 def test_corrupt_weights_are_refused_on_the_command_line(cli, tmp_path: Path, tiny) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from vqbet_cli.cli.common import command_line, err, out, print_json, require_at_least
-from vqbet_cli.cli.threads import use_threads
+from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 HELP = """Train variants of a run (the paper's ablations) with the same budget and compare them.
 
@@ -55,7 +55,7 @@ def ablate(
     eval_seed: int = typer.Option(100000, "--eval-seed", help="First evaluation seed."),
     name: str = typer.Option(None, "--name", help="Study id (default: from the options)."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
-    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     only: str = typer.Option(None, "--only", help="Run only these arms (comma-separated)."),
     adopt: list[Path] = typer.Option(
         None, "--adopt", help="A run trained elsewhere, standing in for the arm it matches."

@@ -19,7 +19,7 @@ from vqbet_cli.cli.common import (
     progress_bar,
     require_at_least,
 )
-from vqbet_cli.cli.threads import use_threads
+from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
@@ -113,7 +113,7 @@ def evaluate(
     workers: int = typer.Option(
         1, "--workers", help="Processes stepping the environments (1 = in this process)."
     ),
-    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     checkpoint: str = typer.Option(
         None,
         "--checkpoint",

@@ -9,7 +9,8 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, progress_bar
+from vqbet_cli.cli.common import err, out, progress_bar, require_at_least
+from vqbet_cli.cli.threads import THREADS_HELP
 
 HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, evaluate.
 
@@ -40,6 +41,7 @@ def quickstart(
     full: bool = typer.Option(False, "--full", help="The paper-sized run instead (slow)."),
     workers: int = typer.Option(2, "--workers", help="Processes collecting demos."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an earlier quickstart in --out."),
 ) -> None:
     from vqbet_cli.artifacts import atomic_write_text, ensure_writable_target
@@ -52,6 +54,7 @@ def quickstart(
     from vqbet_cli.models.policy import SAMPLING_FILE, load_policy
     from vqbet_cli.recipes import recipe_path
 
+    require_at_least(1, threads=threads)  # before the demos are collected; set for training
     plan = FULL if full else QUICK
     data, run = dest / "blockpush.zarr", dest / "run"
     for path in (data, run):
@@ -85,6 +88,7 @@ def quickstart(
         device=device,
         resume=False,
         force=force,
+        threads=threads,
     )
     timings["train_s"] = time.perf_counter() - start - timings["collect_s"]
     atomic_write_text(run / SAMPLING_FILE, dump_yaml(SAMPLING))

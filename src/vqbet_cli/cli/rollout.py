@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from vqbet_cli.cli.common import MASK_HELP, out, progress_bar, require_at_least
-from vqbet_cli.cli.threads import use_threads
+from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
 
@@ -49,7 +49,7 @@ def rollout(
         help="Also write the episodes as a video (.mp4 or .gif) with step, score and codes.",
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
-    threads: int = typer.Option(None, "--threads", help="torch CPU threads (default: torch's)."),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     from vqbet_cli.artifacts import ensure_writable_target

@@ -14,6 +14,7 @@ from pathlib import Path
 from vqbet_cli.cli.common import err, require_at_least
 
 LOADAVG = Path("/proc/loadavg")
+THREADS_HELP = "torch CPU threads (default: torch's)."
 SAMPLES = 3  # reads of the run queue, a few ms apart: one read can catch a passing task
 SAMPLE_GAP_S = 0.005
 

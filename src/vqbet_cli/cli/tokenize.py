@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vqbet_cli.cli.threads import THREADS_HELP
+
 HELP = """Train the residual-VQ action tokenizer on an episode store.
 
 Writes the tokenizer artefact into the run (weights, normaliser, config, metrics,
@@ -29,6 +31,7 @@ def tokenize(
     device: str = typer.Option("auto", "--device", help="cpu, cuda, mps or auto."),
     seed: int = typer.Option(None, "--seed", help="Random seed."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint."),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing tokenizer."),
 ) -> None:
     from vqbet_cli.cli.train import run_stages
@@ -41,6 +44,7 @@ def tokenize(
         device=device,
         resume=resume,
         force=force,
+        threads=threads,
         tokenizer={
             "codebook_size": codebook_size,
             "layers": layers,

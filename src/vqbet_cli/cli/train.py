@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from vqbet_cli.cli.common import err, out
+from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 if TYPE_CHECKING:
     from vqbet_cli.config import RunConfig
@@ -65,6 +66,7 @@ def train(
     precision: str = typer.Option(
         None, "--precision", help="fp32, or bf16 for mixed precision (default: config's)."
     ),
+    threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
     from vqbet_cli.errors import UsageError
@@ -83,6 +85,7 @@ def train(
         resume=resume,
         force=force,
         method=method,
+        threads=threads,
         train={
             "steps": steps,
             "batch_size": batch_size,
@@ -105,9 +108,11 @@ def run_stages(
     resume: bool,
     force: bool,
     method: str | None = None,
+    threads: int | None = None,
     **overrides: dict[str, Any],
 ) -> None:
-    """Resolve the run, config and method, then train the requested stages in order."""
+    """Resolve the run, config and method, then train the requested stages in order, on
+    `threads` torch CPU threads (None: torch's default)."""
     import dataclasses
 
     from vqbet_cli.artifacts import ensure_writable_target
@@ -122,6 +127,7 @@ def run_stages(
         save_run_config,
     )
 
+    use_threads(threads)
     # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
     # run need not exist yet.
     guess = get_method(_requested_method(method, config, run))
