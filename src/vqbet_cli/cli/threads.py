@@ -60,27 +60,26 @@ def use_threads(threads: int | None) -> None:
     if threads is not None:
         torch.set_num_threads(threads)
         return
-    busy = busy_cores()
-    if busy is not None and torch.get_num_threads() > 1:
-        others, cores = busy
-        err.print(
-            f"note: other work keeps every core busy ({others} tasks running, {cores} cores);"
-            f" torch's {torch.get_num_threads()} threads will wait on each other, which can"
-            " make this many times slower: pass --threads 1",
-            highlight=False,
-            soft_wrap=True,  # one line, whatever the terminal width
+    if torch.get_num_threads() > 1:
+        _note_if_busy(
+            f"torch's {torch.get_num_threads()} threads will wait on each other, which can"
+            " make this many times slower: pass --threads 1"
         )
 
 
 def warn_if_busy_for_timing() -> None:
     """A note on stderr where other work takes every core: timings taken now are not a
     quiet machine's."""
+    _note_if_busy("these timings will be slower and noisier than a quiet machine's")
+
+
+def _note_if_busy(consequence: str) -> None:
     busy = busy_cores()
     if busy is not None:
         others, cores = busy
         err.print(
             f"note: other work keeps every core busy ({others} tasks running, {cores} cores);"
-            " these timings will be slower and noisier than a quiet machine's",
+            f" {consequence}",
             highlight=False,
             soft_wrap=True,  # one line, whatever the terminal width
         )
