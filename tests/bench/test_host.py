@@ -18,5 +18,5 @@ def test_cpu_model_falls_back_when_there_is_no_cpuinfo(tmp_path: Path) -> None:
 
 def test_host_description_on_the_cpu_names_no_gpu() -> None:
     host = host_description(torch.device("cpu"))
-    assert set(host) == {"cpu", "cpu_capability", "cores", "torch"}
+    assert set(host) == {"cpu", "cpu_capability", "cores", "tasks_running_elsewhere", "torch"}
     assert host["cores"] >= 1

@@ -28,6 +28,7 @@ def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -
     host = report["host"]
     assert host["cpu"] and host["cores"] >= 1 and host["torch"] == torch.__version__
     assert host["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert isinstance(host["tasks_running_elsewhere"], int)  # Linux's run queue, read first
     for row in report["methods"].values():
         for key in (
             "latency_ms_p50",

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from vqbet_cli import cpu_load
 from vqbet_cli.cli import threads
 from vqbet_cli.errors import UsageError
 
@@ -18,8 +19,8 @@ def loadavg(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     def set_running(running: int, cores: int = 2) -> None:
         fake = tmp_path / "loadavg"
         fake.write_text(f"1.90 2.80 2.70 {running}/127 5262\n")
-        monkeypatch.setattr(threads, "LOADAVG", fake)
-        monkeypatch.setattr(threads, "usable_cores", lambda: cores)
+        monkeypatch.setattr(cpu_load, "LOADAVG", fake)
+        monkeypatch.setattr(cpu_load, "usable_cores", lambda: cores)
 
     return set_running
 
@@ -29,19 +30,6 @@ def restore_threads():
     before = torch.get_num_threads()
     yield
     torch.set_num_threads(before)
-
-
-def test_other_tasks_are_counted_without_the_reader(loadavg) -> None:
-    loadavg(3)
-    assert threads.tasks_running_elsewhere() == 2
-    assert threads.busy_cores() == (2, 2)
-    loadavg(2)
-    assert threads.busy_cores() is None
-
-
-def test_an_unreadable_run_queue_is_not_called_busy(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setattr(threads, "LOADAVG", tmp_path / "missing")
-    assert threads.tasks_running_elsewhere() is None and threads.busy_cores() is None
 
 
 def test_busy_cores_and_default_threads_give_a_note(loadavg, restore_threads, capsys) -> None:

@@ -3,12 +3,13 @@ to 4.5x slower per step on an AVX2-only AMD host than on an AVX-512 Intel one)."
 
 from __future__ import annotations
 
-import os
 import platform
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from vqbet_cli.cpu_load import tasks_running_elsewhere, usable_cores
 
 
 def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
@@ -26,11 +27,12 @@ def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
 def host_description(device: torch.device) -> dict[str, Any]:
     """The CPU, its vector capability as torch uses it, the cores the process may use, the
     torch version, and on CUDA the GPU's name."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     host: dict[str, Any] = {
         "cpu": cpu_model(),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "cores": cores,
+        "cores": usable_cores(),
+        # Other work on the cores at this call: a busy machine's timings mean less.
+        "tasks_running_elsewhere": tasks_running_elsewhere(),
         "torch": torch.__version__,
     }
     if device.type == "cuda":

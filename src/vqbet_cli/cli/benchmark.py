@@ -88,6 +88,7 @@ def benchmark(
         else baseline_policy(name, reference, device, diffusion_steps)
         for name in names
     }
+    host = host_description(reference.device)  # before the timing: how busy the cores were
     warn_if_busy_for_timing()  # once every option is accepted, just before the timing
     with progress_bar("timing act() of every method", BLOCKS * len(names)) as bar:
         latency = interleaved_latency(
@@ -115,7 +116,7 @@ def benchmark(
             "chunk": reference.chunk,
         },
         "device": str(reference.device),
-        "host": host_description(reference.device),
+        "host": host,
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
         # How latency was timed: each method's calls split into rounds taken in turn.

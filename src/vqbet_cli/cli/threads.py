@@ -7,47 +7,10 @@ took 220 s with torch's default threads and 5.4 s with one (docs/results.md).
 
 from __future__ import annotations
 
-import os
-import time
-from pathlib import Path
-
 from vqbet_cli.cli.common import err, require_at_least
+from vqbet_cli.cpu_load import busy_cores
 
-LOADAVG = Path("/proc/loadavg")
 THREADS_HELP = "torch CPU threads (default: torch's)."
-SAMPLES = 3  # reads of the run queue, a few ms apart: one read can catch a passing task
-SAMPLE_GAP_S = 0.005
-
-
-def usable_cores() -> int:
-    """Cores this process may run on."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
-def tasks_running_elsewhere() -> int | None:
-    """How many tasks other than this process are running now (the fewest of a few reads of
-    the kernel's run queue); None where the system does not say (not Linux)."""
-    counts: list[int] = []
-    for index in range(SAMPLES):
-        try:
-            fields = LOADAVG.read_text().split()
-            running = int(fields[3].split("/")[0])
-        except (OSError, IndexError, ValueError):
-            return None
-        counts.append(running - 1)  # the reading process is running too
-        if index + 1 < SAMPLES:
-            time.sleep(SAMPLE_GAP_S)
-    return min(counts)
-
-
-def busy_cores() -> tuple[int, int] | None:
-    """(tasks running elsewhere, usable cores) where other work takes every core, else None."""
-    others, cores = tasks_running_elsewhere(), usable_cores()
-    if others is None or others < cores:
-        return None
-    return others, cores
 
 
 def use_threads(threads: int | None) -> None:
