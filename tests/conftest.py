@@ -143,3 +143,18 @@ def base_run(cli, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     )
     assert result.code == 0, result.stderr
     return run
+
+
+@pytest.fixture
+def run_queue(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """Point the reader at a fake /proc/loadavg whose run queue holds `running` tasks."""
+
+    from vqbet_cli import cpu_load
+
+    def set_running(running: int, cores: int = 2) -> None:
+        fake = tmp_path / "loadavg"
+        fake.write_text(f"1.90 2.80 2.70 {running}/127 5262\n")
+        monkeypatch.setattr(cpu_load, "LOADAVG", fake)
+        monkeypatch.setattr(cpu_load, "usable_cores", lambda: cores)
+
+    return set_running
