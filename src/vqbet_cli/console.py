@@ -20,7 +20,8 @@ from rich.progress import (
 )
 
 out = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
-err = Console(stderr=True)
+# Notes and progress lines stay one line each, as errors do, whatever the terminal width.
+err = Console(stderr=True, soft_wrap=True)
 
 
 @contextmanager

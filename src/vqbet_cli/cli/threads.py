@@ -44,5 +44,4 @@ def _note_if_busy(consequence: str) -> None:
             f"note: other work keeps every core busy ({others} tasks running, {cores} cores);"
             f" {consequence}",
             highlight=False,
-            soft_wrap=True,  # one line, whatever the terminal width
         )

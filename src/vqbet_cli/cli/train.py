@@ -132,7 +132,8 @@ def run_stages(
     # run need not exist yet.
     guess = get_method(_requested_method(method, config, run))
     needs_run = stage == "gpt" and guess.needs_tokenizer
-    if run is None and not needs_run and data is not None:
+    named_here = run is None and not needs_run and data is not None
+    if named_here:
         run = new_run_dir(None, data)  # named now, announced once the config is checked
     run = resolve_run(run, must_exist=needs_run)
     cfg = build_config(run, data, config, overrides)
@@ -160,7 +161,7 @@ def run_stages(
             ensure_writable_target(run / POLICY / "manifest.json", force)
     created = not run.exists()
     save_run_config(run, cfg)
-    if created:
+    if created and named_here:
         err.print(f"new run: {run}", highlight=False)
     try:
         _train_stages(run, cfg, device, resume, tokenizer_stage, stage)
