@@ -25,8 +25,8 @@ def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
 
 
 def host_description(device: torch.device) -> dict[str, Any]:
-    """The CPU, its vector capability as torch uses it, the cores the process may use, the
-    torch version, and on CUDA the GPU's name."""
+    """The CPU, its vector capability as torch uses it, the cores the process may use, how
+    many other tasks are running on them now, the torch version, and on CUDA the GPU's name."""
     host: dict[str, Any] = {
         "cpu": cpu_model(),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
