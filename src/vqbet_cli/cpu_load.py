@@ -1,6 +1,6 @@
 """How many cores this process may use and how many other tasks are running on them now.
 
-Light (no torch): the command line reads it before any heavy import.
+Light (no torch), so the command modules can import it at their top and `--help` stays fast.
 """
 
 from __future__ import annotations
