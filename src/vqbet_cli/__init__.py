@@ -13,8 +13,12 @@ def load_policy(
     device: str = "cpu",
     sampling: Any = None,
     checkpoint: int | str | None = None,
+    dtype: str = "float64",
 ) -> Any:
-    """Load a trained policy: a run directory or `zoo:NAME`. See docs/api.md."""
+    """Load a trained policy: a run directory or `zoo:NAME`; `dtype` "float64" or "float32"
+    (inference). See docs/api.md."""
     from vqbet_cli.models.policy import load_policy as _load
 
-    return _load(path_or_zoo_name, device=device, sampling=sampling, checkpoint=checkpoint)
+    return _load(
+        path_or_zoo_name, device=device, sampling=sampling, checkpoint=checkpoint, dtype=dtype
+    )

@@ -68,3 +68,38 @@ def test_training_speed_in_bf16_is_measured() -> None:
 
     row = training_speed("zoo:blockpush", "vqbet", "cpu", 1, 10, "bf16")
     assert row["train_samples_per_s"] > 0 and row["train_peak_mb"] >= 0
+
+
+def test_benchmark_times_every_method_in_the_inference_dtype_asked_for(
+    cli, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from vqbet_cli.bench import latency, measure
+
+    monkeypatch.setattr(measure, "LATENCY_CALLS", 10)
+    monkeypatch.setattr(measure, "WARMUP", 2)
+    monkeypatch.setattr(measure, "BATCH_CALLS", 2)
+    monkeypatch.setattr(measure, "training_speed", lambda *a: {"train_samples_per_s": 1.0})
+    dtypes = []
+    real_subject = latency.latency_subject
+
+    def subject(policy):
+        dtypes.append(next(policy.model.parameters()).dtype)
+        return real_subject(policy)
+
+    monkeypatch.setattr(latency, "latency_subject", subject)
+    result = cli(
+        "benchmark", "--policy", "zoo:blockpush", "--methods", "bc", "--dtype", "float32", "--json"
+    )
+    assert result.code == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["inference_dtype"] == "float32"
+    import torch
+
+    assert dtypes == [torch.float32, torch.float32]  # vqbet and bc alike
+    assert report["methods"]["vqbet"]["gpt_forward_ms_p50"] > 0
+
+
+def test_benchmark_refuses_an_unknown_inference_dtype(cli) -> None:
+    result = cli("benchmark", "--methods", "vqbet", "--dtype", "float16")
+    assert result.code == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "float16" in result.stderr

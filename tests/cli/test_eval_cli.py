@@ -92,6 +92,16 @@ def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
     assert bad.code == 2 and "gif" in bad.stderr
 
 
+def test_eval_in_float32_says_so_in_its_metrics(cli, in_tmp: Path) -> None:
+    result = cli(
+        "eval", "--policy", "zoo:blockpush", "--episodes", "2", "--dtype", "float32", "--no-plots"
+    )
+    assert result.code == 0, result.stderr
+    (folder,) = _eval_folders(in_tmp)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["inference_dtype"] == "float32" and metrics["latency_ms_p50"] > 0
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -102,6 +112,8 @@ def test_rollout_needs_an_output(cli, in_tmp: Path) -> None:
         (("rollout", "--out", "r.zarr", "--seed", "-1"), "--seed must be >= 0"),
         (("rollout", "--out", "r.zarr", "--episodes", "0"), "--episodes must be >= 1"),
         (("rollout", "--out", "r.zarr", "--threads", "0"), "--threads must be >= 1"),
+        (("eval", "--episodes", "1", "--dtype", "half"), "unknown inference dtype 'half'"),
+        (("rollout", "--out", "r.zarr", "--dtype", "half"), "unknown inference dtype 'half'"),
     ],
 )
 def test_a_seed_count_or_temperature_out_of_range_is_one_line(

@@ -126,3 +126,37 @@ def test_a_temperature_that_is_not_a_finite_number_at_least_0_is_refused(
 def test_a_negative_sampling_seed_is_refused() -> None:
     with pytest.raises(UsageError, match="sampling seed must be >= 0"):
         Policy(_CountingModel(4), {}, SamplingConfig(seed=-1))
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_float32_policy_acts_in_float32_close_to_the_float64_one(fast: bool) -> None:
+    policies = {
+        name: Policy(*_zoo_parts("zoo:pusht"), fast=fast, dtype=name)
+        for name in ("float64", "float32")
+    }
+    assert policies["float32"].dtype == torch.float32
+    assert all(p.dtype == torch.float32 for p in policies["float32"].model.parameters())
+    rng = np.random.default_rng(0)
+    stream = rng.normal(256, 40, (30, 20))
+    actions = {}
+    for name, policy in policies.items():
+        policy.reset(1)
+        actions[name] = np.stack([policy.act(obs) for obs in stream])
+    assert actions["float32"].dtype == np.float32 and actions["float32"].shape == (30, 2)
+    # The same codes (the same uniforms), so only rounding separates them: PushT's actions
+    # are pixel targets in the hundreds.
+    np.testing.assert_array_equal(policies["float32"].last_codes, policies["float64"].last_codes)
+    np.testing.assert_allclose(actions["float32"], actions["float64"], atol=1e-2)
+    assert not np.array_equal(actions["float32"], actions["float64"])  # float32 did run
+
+
+def _zoo_parts(name: str) -> tuple:
+    policy = load_policy(name)
+    return policy.model, policy.info, policy.sampling
+
+
+def test_an_unknown_inference_dtype_is_refused_in_words() -> None:
+    with pytest.raises(UsageError, match=r"unknown inference dtype 'float16'; choose one of"):
+        load_policy("zoo:pusht", dtype="float16")
+    with pytest.raises(UsageError, match="unknown inference dtype"):
+        Policy(_CountingModel(4), {}, dtype="half")

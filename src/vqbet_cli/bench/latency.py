@@ -14,7 +14,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 
 from vqbet_cli.bench import measure
@@ -51,9 +50,9 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     gpt = getattr(policy.model, "gpt", None)
     if gpt is None:
         return None
-    window = measure.observations(policy.obs_dim, policy.obs_window, scale).astype(np.float64)
+    window = torch.from_numpy(measure.observations(policy.obs_dim, policy.obs_window, scale))
     with torch.inference_mode():
-        normalised = policy.model.obs_normalizer(torch.from_numpy(window)[None].to(policy.device))
+        normalised = policy.model.obs_normalizer(window[None].to(policy.device, policy.dtype))
         runner: Any = LastFeatures(gpt).eval()
         if policy.fast:
             runner = compile_for_inference(runner, (normalised,))

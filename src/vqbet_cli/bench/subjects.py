@@ -12,8 +12,9 @@ METHOD_ORDER = ("vqbet", "bet", "bc", "diffusion-c", "diffusion-t")
 
 
 def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: int) -> Policy:
-    """`name` built untrained at the reference policy's shapes: speed and memory do not
-    depend on the weights (normalisers stay at identity, BeT's bins at zero)."""
+    """`name` built untrained at the reference policy's shapes and inference dtype: speed
+    and memory do not depend on the weights (normalisers stay at identity, BeT's bins at
+    zero)."""
     from vqbet_cli.config import from_dict
 
     method = get_method(name)
@@ -31,7 +32,8 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
     # Every method predicts at every step, so a step's latency is one prediction's cost
     # (receding horizon would hide a diffusion prediction behind the steps that reuse it).
     sampling = SamplingConfig(chunk_mode="average")
-    return Policy(model, {"env": reference.env, "method": name}, sampling, device)
+    info = {"env": reference.env, "method": name}
+    return Policy(model, info, sampling, device, dtype=reference.dtype_name)
 
 
 def subject_policy(policy_path: str, name: str, device: str, diffusion_steps: int) -> Policy:

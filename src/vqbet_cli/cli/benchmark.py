@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, print_json, require_at_least
+from vqbet_cli.cli.common import DTYPE_HELP, err, out, print_json, require_at_least
 from vqbet_cli.cli.threads import warn_if_busy_for_timing
 
 HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
@@ -14,7 +14,8 @@ HELP = """Measure per-step latency, batch throughput, training speed and memory 
 All methods are measured in this one process, at the observation window, chunk and
 observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). The other
 methods are built untrained at those shapes: their speed does not depend on their weights.
-Every method runs as its policy does: its sampling path traced and frozen into one graph.
+Every method runs as its policy does: its sampling path traced and frozen into one graph,
+in --dtype (float64 by default, as eval runs; float32 is the faster choice for one robot).
 Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up), timed
 in 10 rounds in which every method takes a turn of 50 calls, so that a slow spell of a
 shared machine lands on all methods alike and their ratios stay fair;
@@ -45,6 +46,7 @@ def benchmark(
     diffusion_steps: int = typer.Option(
         10, "--diffusion-steps", help="DDIM steps of the diffusion policies at inference."
     ),
+    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
     precision: str = typer.Option(
         "fp32", "--precision", help="Training precision measured: fp32 or bf16 (autocast)."
     ),
@@ -80,7 +82,7 @@ def benchmark(
     if threads is not None:
         require_at_least(1, threads=threads)
         torch.set_num_threads(threads)
-    reference = load_policy(policy, device=device)
+    reference = load_policy(policy, device=device, dtype=dtype)
     check_precision(precision, reference.device)
     subjects = {
         name: reference
@@ -119,6 +121,7 @@ def benchmark(
         "host": host,
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
+        "inference_dtype": dtype,
         # How latency was timed: each method's calls split into rounds taken in turn.
         "latency_protocol": {"calls": LATENCY_CALLS, "rounds": BLOCKS, "warmup": WARMUP},
         "train_precision": precision,
@@ -150,7 +153,8 @@ def _print_table(report: dict[str, Any]) -> None:
         "train peak MB",
         title=(
             f"{report['policy']} shapes (obs {shapes['obs_dim']} x {shapes['obs_window']},"
-            f" chunk {shapes['chunk']} x {shapes['action_dim']}), {report['device']},"
+            f" chunk {shapes['chunk']} x {shapes['action_dim']}), {report['device']}"
+            f" {report['inference_dtype']},"
             f" {report['threads']} threads; {_host_line(report['host'])}"
         ),
     )

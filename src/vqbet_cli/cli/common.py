@@ -37,6 +37,10 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
+DTYPE_HELP = (
+    "Inference dtype: float64 (actions independent of the batch they share) or float32"
+    " (faster; batched and one-at-a-time actions then differ in their last bits)."
+)
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
 
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, print_json, progress_bar
+from vqbet_cli.cli.common import DTYPE_HELP, err, out, print_json, progress_bar
 
 HELP = """Run a policy closed loop on a robot: Hello Robot Stretch, or sim:<env> (any registered
 environment, for rehearsal).
@@ -54,6 +54,7 @@ def deploy(
     threads: int = typer.Option(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
+    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
     dry_run: bool = typer.Option(False, "--dry-run", help="Compute and log actions, send none."),
     yes: bool = typer.Option(False, "--yes", help="Skip the confirmation prompt."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -83,7 +84,9 @@ def deploy(
         overrides = {"chunk_mode": "average"}
     elif action_horizon is not None:
         overrides = {"chunk_mode": "receding", "action_horizon": action_horizon}
-    loaded = load_policy(root, device=device, sampling=default_sampling(root, **overrides))
+    loaded = load_policy(
+        root, device=device, sampling=default_sampling(root, **overrides), dtype=dtype
+    )
     bot = make_robot(robot, robot_config)
     recording = _recording(record, bot, cfg, force, policy) if record is not None else None
     try:

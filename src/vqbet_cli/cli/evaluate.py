@@ -11,6 +11,7 @@ from typing import Any
 import typer
 
 from vqbet_cli.cli.common import (
+    DTYPE_HELP,
     MASK_HELP,
     command_line,
     err,
@@ -61,6 +62,7 @@ def open_policy(
     sampling: dict[str, Any],
     env: str | None,
     checkpoint: int | None = None,
+    dtype: str = "float64",
 ) -> tuple[Any, str, Path]:
     """The policy to run, its environment (the one named, else the policy's own) and where
     its evaluations go."""
@@ -75,7 +77,7 @@ def open_policy(
         raise UsageError("--checkpoint takes a training step of a --run")
     source: str | Path = policy if policy is not None else resolve_run(run)
     chosen = default_sampling(resolve_policy_path(source), **sampling)
-    loaded = load_policy(source, device=device, sampling=chosen, checkpoint=checkpoint)
+    loaded = load_policy(source, device=device, sampling=chosen, checkpoint=checkpoint, dtype=dtype)
     env = env or loaded.env
     if env is None:
         raise UsageError("the policy does not name its environment; pass --env")
@@ -114,6 +116,7 @@ def evaluate(
         1, "--workers", help="Processes stepping the environments (1 = in this process)."
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
+    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
     checkpoint: str = typer.Option(
         None,
         "--checkpoint",
@@ -149,7 +152,7 @@ def evaluate(
     sampling = sampling_options(
         temperature, chunk_mode, action_horizon, sample_seed, mask_dead_codes
     )
-    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step)
+    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype)
     options = EvalOptions(episodes, seed, batch, workers, data, plots)
     metrics, folder = run_evaluation(loaded, env, eval_root, options, step)
     if as_json:
@@ -215,6 +218,7 @@ def run_evaluation(
     metrics["policy"] = loaded.info.get("path")
     metrics["policy_hash"] = loaded.info.get("content_hash")
     metrics["sampling"] = vars(loaded.sampling)
+    metrics["inference_dtype"] = loaded.dtype_name
     metrics["command"] = command_line()
     metrics["per_episode"] = [e.summary() for e in results]
     step = f"-step{checkpoint}" if checkpoint is not None else ""

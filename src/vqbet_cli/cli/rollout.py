@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import MASK_HELP, out, progress_bar, require_at_least
+from vqbet_cli.cli.common import DTYPE_HELP, MASK_HELP, out, progress_bar, require_at_least
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
@@ -50,6 +50,7 @@ def rollout(
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
+    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     from vqbet_cli.artifacts import ensure_writable_target
@@ -70,7 +71,7 @@ def rollout(
         if size < 16:
             raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
-    loaded, env, _ = open_policy(run, policy, device, sampling, env)
+    loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype)
     seeds = list(range(seed, seed + episodes))
     with progress_bar("rolling out", total=episodes) as bar:
         results = run_episodes(

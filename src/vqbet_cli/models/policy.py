@@ -48,10 +48,22 @@ class SamplingConfig:
             raise UsageError(f"action horizon must be between 1 and the chunk length {chunk}")
 
 
-# Inference runs in float64: a row's result then does not depend, to float32 precision, on
-# how many other rows share its batch (float32 matmuls round differently per batch shape),
-# so batched and one-at-a-time evaluation give the same actions.
-INFERENCE_DTYPE = torch.float64
+# Inference runs in float64 by default: a row's result then does not depend, to float32
+# precision, on how many other rows share its batch (float32 matmuls round differently per
+# batch shape), so batched and one-at-a-time evaluation give the same actions. float32 is
+# the faster choice where that does not matter (one robot, one environment).
+INFERENCE_DTYPES = {"float64": torch.float64, "float32": torch.float32}
+DEFAULT_INFERENCE_DTYPE = "float64"
+
+
+def inference_dtype(name: str) -> torch.dtype:
+    """The torch dtype of an inference dtype's name; a UsageError for any other name."""
+    if name not in INFERENCE_DTYPES:
+        raise UsageError(
+            f"unknown inference dtype {name!r}; choose one of {', '.join(INFERENCE_DTYPES)}"
+        )
+    return INFERENCE_DTYPES[name]
+
 
 UNIFORM_BLOCK = 256  # predictions' worth of uniforms drawn at once per row
 
@@ -76,18 +88,21 @@ class Policy:
         sampling: SamplingConfig | None = None,
         device: str = "cpu",
         fast: bool = True,
+        dtype: str = DEFAULT_INFERENCE_DTYPE,
     ) -> None:
         from vqbet_cli.train.stages import resolve_device
 
+        self.dtype = inference_dtype(dtype)
+        self.dtype_name = dtype
         self.device = resolve_device(device)
         self._on_cpu = self.device.type == "cpu"
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
-        self.model = copy.deepcopy(model).eval().to(self.device, INFERENCE_DTYPE)
+        self.model = copy.deepcopy(model).eval().to(self.device, self.dtype)
         # Nothing here is trained: without gradients the traced graph needs no inference-mode
         # context per step (the eager path still enters one).
         self.model.requires_grad_(False)
         for module in self.model.inference_modules():
-            module.to(self.device, INFERENCE_DTYPE).requires_grad_(False)
+            module.to(self.device, self.dtype).requires_grad_(False)
         self.info = info
         # Unset chunk mode and horizon: the model's own (its receding horizon only where
         # receding is its own mode; otherwise a receding policy executes whole chunks).
@@ -114,7 +129,7 @@ class Policy:
         self.fast = fast
         self._traced: Any = None
         self._temperature = torch.tensor(
-            self.sampling.temperature, dtype=INFERENCE_DTYPE, device=self.device
+            self.sampling.temperature, dtype=self.dtype, device=self.device
         )
         self.reset()
 
@@ -138,7 +153,9 @@ class Policy:
         # microseconds of dispatch, a numpy one about one. Buffers are preallocated:
         # history (B, h, O); for closed loop, the running sums (B, n, A) of the predictions
         # made so far for each of the next n steps; for open loop, the chunk being executed.
-        self._history = np.zeros((batch_size, self.obs_window, self.obs_dim), dtype=np.float64)
+        self._history = np.zeros(
+            (batch_size, self.obs_window, self.obs_dim), dtype=_numpy_dtype(self.dtype)
+        )
         self._history_tensor = self._to_device(torch.from_numpy(self._history))
         self._no_uniforms = self._empty_uniforms(batch_size)
         self._sums = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
@@ -197,12 +214,13 @@ class Policy:
         """Serve uniforms from `block` (predictions, B, n_random) on, from row `next_row`;
         each prediction's (B, n_random) tensor is made once here, not per step."""
         self._uniforms = block
-        self._uniform_rows = [self._to_device(row) for row in torch.from_numpy(block)]
+        rows = torch.from_numpy(block).to(self.dtype)
+        self._uniform_rows = [self._to_device(row) for row in rows]
         self._uniform_row = next_row
 
     def _empty_uniforms(self, rows: int) -> torch.Tensor:
         """(rows, 0): the graph's uniforms for a model that draws none (made once per batch)."""
-        return torch.zeros(rows, 0, dtype=INFERENCE_DTYPE, device=self.device)
+        return torch.zeros(rows, 0, dtype=self.dtype, device=self.device)
 
     def _to_numpy(self, tensor: torch.Tensor) -> np.ndarray:
         return tensor.numpy() if self._on_cpu else tensor.cpu().numpy()
@@ -221,9 +239,7 @@ class Policy:
             if self.fast and hasattr(self.model, "sampling_graph"):
                 example = (
                     torch.from_numpy(self._history).to(self.device),
-                    torch.zeros(self.batch_size, self.n_random, dtype=INFERENCE_DTYPE).to(
-                        self.device
-                    ),
+                    torch.zeros(self.batch_size, self.n_random, dtype=self.dtype).to(self.device),
                     self._temperature,
                 )
                 try:
@@ -289,6 +305,10 @@ class Policy:
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
 
 
+def _numpy_dtype(dtype: torch.dtype) -> type:
+    return np.float32 if dtype == torch.float32 else np.float64
+
+
 def zoo_root() -> Path:
     """The zoo: inside the installed package, or at the top of a source checkout."""
     package = Path(__file__).resolve().parents[1]
@@ -337,6 +357,7 @@ def load_policy(
     device: str = "cpu",
     sampling: SamplingConfig | None = None,
     checkpoint: int | str | None = None,
+    dtype: str = DEFAULT_INFERENCE_DTYPE,
 ) -> Policy:
     """Load a trained policy (VQ-BeT with its tokenizer, or a baseline: the method its
     artefact records), checking every file against its manifest.
@@ -344,7 +365,10 @@ def load_policy(
     Without `sampling`: the folder's recommended sampling (sampling.yaml), else the defaults.
     `checkpoint`: the policy as saved at that training step of a run directory instead, or
     "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
+    `dtype`: the inference dtype, "float64" (actions independent of the batch a row shares)
+    or "float32" (faster at batch 1; see INFERENCE_DTYPES).
     """
+    inference_dtype(dtype)  # an unknown name is refused before anything is read
     from vqbet_cli.train.runs import locate_data
     from vqbet_cli.train.stages import (
         ensure_code_usage,
@@ -370,4 +394,4 @@ def load_policy(
         ensure_code_usage(model, root)
     if (data := locate_data(info.get("data"), root)) is not None:
         info = {**info, "data": str(data)}
-    return Policy(model, {**info, "path": where}, sampling, device)
+    return Policy(model, {**info, "path": where}, sampling, device, dtype=dtype)
