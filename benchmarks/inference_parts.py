@@ -11,9 +11,9 @@ weight times as many tokens as the pass gives it, run one after another (eager, 
 their call overhead): the floor that the rest of the network, the heads and the policy's
 bookkeeping sit on. `--inductor` also times the GPT's pass through `torch.compile` (its
 compilation, tens of seconds, is not timed).
-`--dtype float32` times the graph and the GPT in float32 instead of the policy's float64
-(what a float32 inference path would cost; `act()` itself always runs in float64, so it is
-left out). Prints one JSON object.
+`--dtype float32` times all of it in float32 instead of the default float64 (the policy
+loaded with `dtype="float32"`, as `--dtype float32` on the command line does). Prints one
+JSON object.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dtype = getattr(torch, args.dtype)
-    policy = load_policy(args.policy)
+    policy = load_policy(args.policy, dtype=args.dtype)
     model = copy.deepcopy(policy.model).to(dtype)
     rng = np.random.default_rng(0)
     norm = model.obs_normalizer
@@ -91,8 +91,6 @@ def main() -> None:
             compiled = torch.compile(LastFeatures(model.gpt).eval())
             compiled(tokens)  # compiles here, untimed
         cases["gpt_forward_inductor"] = lambda: compiled(tokens)
-    if dtype != torch.float64:
-        del cases["act"]
     seconds: dict[str, list[float]] = {name: [] for name in cases}
     with torch.inference_mode():
         for index in range(args.rounds):
