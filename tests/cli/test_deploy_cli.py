@@ -29,6 +29,7 @@ def test_deploy_in_sim_records_a_valid_store_and_reports(cli, tmp_path: Path) ->
         "env_metrics"
     ]
     assert report["recording"] == str(rec)
+    assert report["inference_dtype"] == "float64"
     assert validate_store(rec) == []
     # A second run does not overwrite the recording without --force.
     before = sorted(p.name for p in rec.rglob("*"))
@@ -56,6 +57,7 @@ def test_stretch_without_its_package_names_what_is_missing(
         (["--robot", "sim:pusht", "--policy", "zoo:pusht", "--hz", "0"], "--hz"),
         (["--robot", "sim:pusht", "--policy", "zoo:pusht", "--on-miss", "pray"], "--on-miss"),
         (["--robot", "sim:pusht", "--policy", "zoo:pusht", "--action-horizon", "9"], "horizon"),
+        (["--robot", "sim:pusht", "--policy", "zoo:pusht", "--dtype", "half"], "inference dtype"),
     ],
 )
 def test_bad_requests_fail_in_one_line(cli, args: list[str], message: str) -> None:
@@ -68,3 +70,13 @@ def test_dry_run_sends_nothing(cli, tmp_path: Path) -> None:
     result = cli(*SIM, "--max-steps", "4", "--dry-run", "--json")
     assert result.code == 0
     assert json.loads(result.stdout)["sent"] == 0
+
+
+def test_deploy_in_float32_says_so_in_its_report_and_recording(cli, tmp_path: Path) -> None:
+    from vqbet_cli.data.store import EpisodeStore
+
+    rec = tmp_path / "rec.zarr"
+    result = cli(*SIM, "--max-steps", "4", "--dtype", "float32", "--record", rec, "--json")
+    assert result.code == 0, result.stderr
+    assert json.loads(result.stdout)["inference_dtype"] == "float32"
+    assert EpisodeStore.open(rec).attrs["inference_dtype"] == "float32"

@@ -88,7 +88,7 @@ def deploy(
         root, device=device, sampling=default_sampling(root, **overrides), dtype=dtype
     )
     bot = make_robot(robot, robot_config)
-    recording = _recording(record, bot, cfg, force, policy) if record is not None else None
+    recording = None if record is None else _recording(record, bot, cfg, force, policy, dtype)
     try:
         with sigterm_as_interrupt(), bot:
             check_policy_fits(bot.spec, loaded)
@@ -102,7 +102,7 @@ def deploy(
         if recording is not None and not recording.closed:
             recording.discard()
         raise
-    report = summary.as_dict()
+    report = {**summary.as_dict(), "inference_dtype": dtype}
     if json_out:
         print_json(report)
     else:
@@ -125,7 +125,7 @@ def _set_threads(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str) -> Any:
+def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str, dtype: str) -> Any:
     from vqbet_cli.robots.recording import DeployRecording
 
     return DeployRecording(
@@ -133,7 +133,12 @@ def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str) -> An
         env=bot.spec.env or bot.spec.name,
         hz=cfg.hz,
         force=force,
-        attrs={"robot": bot.spec.name, "policy": policy, "dry_run": cfg.dry_run},
+        attrs={
+            "robot": bot.spec.name,
+            "policy": policy,
+            "dry_run": cfg.dry_run,
+            "inference_dtype": dtype,
+        },
     )
 
 
