@@ -93,7 +93,6 @@ class Policy:
         from vqbet_cli.train.stages import resolve_device
 
         self.dtype = inference_dtype(dtype)
-        self.dtype_name = dtype
         self.device = resolve_device(device)
         self._on_cpu = self.device.type == "cpu"
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
@@ -132,6 +131,11 @@ class Policy:
             self.sampling.temperature, dtype=self.dtype, device=self.device
         )
         self.reset()
+
+    @property
+    def dtype_name(self) -> str:
+        """The inference dtype's name: "float64" or "float32"."""
+        return str(self.dtype).removeprefix("torch.")
 
     @property
     def env(self) -> str | None:
