@@ -124,3 +124,10 @@ def test_a_seed_count_or_temperature_out_of_range_is_one_line(
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(f"error: {message}")
     assert not (in_tmp / "r.zarr").exists() and not (in_tmp / "eval").exists()
+
+
+def test_the_command_line_default_dtype_is_the_library_default() -> None:
+    from vqbet_cli.cli.common import DEFAULT_DTYPE
+    from vqbet_cli.models.policy import DEFAULT_INFERENCE_DTYPE
+
+    assert DEFAULT_DTYPE == DEFAULT_INFERENCE_DTYPE

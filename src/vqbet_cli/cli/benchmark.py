@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import DTYPE_HELP, err, out, print_json, require_at_least
+from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json, require_at_least
 from vqbet_cli.cli.threads import warn_if_busy_for_timing
 
 HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
@@ -46,7 +46,7 @@ def benchmark(
     diffusion_steps: int = typer.Option(
         10, "--diffusion-steps", help="DDIM steps of the diffusion policies at inference."
     ),
-    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
+    dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     precision: str = typer.Option(
         "fp32", "--precision", help="Training precision measured: fp32 or bf16 (autocast)."
     ),

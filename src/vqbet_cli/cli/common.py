@@ -37,6 +37,8 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
+# models.policy.DEFAULT_INFERENCE_DTYPE, named here so that options need not import torch.
+DEFAULT_DTYPE = "float64"
 DTYPE_HELP = (
     "Inference dtype: float64 (actions independent of the batch they share) or float32"
     " (faster; batched and one-at-a-time actions then differ in their last bits)."

@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import DTYPE_HELP, err, out, print_json, progress_bar
+from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json, progress_bar
 
 HELP = """Run a policy closed loop on a robot: Hello Robot Stretch, or sim:<env> (any registered
 environment, for rehearsal).
@@ -54,7 +54,7 @@ def deploy(
     threads: int = typer.Option(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
-    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
+    dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     dry_run: bool = typer.Option(False, "--dry-run", help="Compute and log actions, send none."),
     yes: bool = typer.Option(False, "--yes", help="Skip the confirmation prompt."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),

@@ -11,6 +11,7 @@ from typing import Any
 import typer
 
 from vqbet_cli.cli.common import (
+    DEFAULT_DTYPE,
     DTYPE_HELP,
     MASK_HELP,
     command_line,
@@ -62,7 +63,7 @@ def open_policy(
     sampling: dict[str, Any],
     env: str | None,
     checkpoint: int | None = None,
-    dtype: str = "float64",
+    dtype: str = DEFAULT_DTYPE,
 ) -> tuple[Any, str, Path]:
     """The policy to run, its environment (the one named, else the policy's own) and where
     its evaluations go."""
@@ -116,7 +117,7 @@ def evaluate(
         1, "--workers", help="Processes stepping the environments (1 = in this process)."
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
-    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
+    dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     checkpoint: str = typer.Option(
         None,
         "--checkpoint",

@@ -6,7 +6,14 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import DTYPE_HELP, MASK_HELP, out, progress_bar, require_at_least
+from vqbet_cli.cli.common import (
+    DEFAULT_DTYPE,
+    DTYPE_HELP,
+    MASK_HELP,
+    out,
+    progress_bar,
+    require_at_least,
+)
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
 HELP = """Roll a policy out and save each episode's trajectory as an episode store.
@@ -50,7 +57,7 @@ def rollout(
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
-    dtype: str = typer.Option("float64", "--dtype", help=DTYPE_HELP),
+    dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     from vqbet_cli.artifacts import ensure_writable_target
