@@ -6,8 +6,8 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json, require_at_least
-from vqbet_cli.cli.threads import warn_if_busy_for_timing
+from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json
+from vqbet_cli.cli.threads import use_threads, warn_if_busy_for_timing
 
 HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
 
@@ -79,9 +79,8 @@ def benchmark(
         names.insert(0, "vqbet")  # the yardstick of every ratio
     if diffusion_steps < 1:
         raise UsageError("--diffusion-steps must be >= 1")
-    if threads is not None:
-        require_at_least(1, threads=threads)
-        torch.set_num_threads(threads)
+    if threads is not None:  # without it, the busy-machine note comes just before timing
+        use_threads(threads)
     reference = load_policy(policy, device=device, dtype=dtype)
     check_precision(precision, reference.device)
     subjects = {

@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json, progress_bar
+from vqbet_cli.cli.threads import use_threads
 
 HELP = """Run a policy closed loop on a robot: Hello Robot Stretch, or sim:<env> (any registered
 environment, for rehearsal).
@@ -77,7 +78,9 @@ def deploy(
         dry_run=dry_run,
     )
     cfg.validate()
-    _set_threads(threads)
+    # One thread by default: at batch 1 a small network gains nothing from intra-op
+    # threads, and threads competing with other work on the CPU make latency spike.
+    use_threads(threads)
     root = resolve_policy_path(policy)
     overrides: dict[str, Any] = {}
     if action_horizon == 1:
@@ -111,18 +114,6 @@ def deploy(
         from vqbet_cli.errors import RobotError
 
         raise RobotError(f"the robot was stopped for safety: {summary.stopped_by}")
-
-
-def _set_threads(threads: int) -> None:
-    import torch
-
-    from vqbet_cli.errors import UsageError
-
-    if threads < 1:
-        raise UsageError("--threads must be >= 1")
-    # One thread by default: at batch 1 a small network gains nothing from intra-op
-    # threads, and threads competing with other work on the CPU make latency spike.
-    torch.set_num_threads(threads)
 
 
 def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str, dtype: str) -> Any:
