@@ -79,3 +79,12 @@ def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
     assert metric_mean(evaluation["tasks_mean"]) >= 3.0
     data_bits = evaluation["data_entropy_bits_matched"]
     assert abs(evaluation["entropy_bits"] - data_bits) <= 0.25 * data_bits
+
+
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen"])
+def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
+    from vqbet_cli.cli.zoo import verify_model
+
+    checks = verify_model(shipped(name))
+    assert {check.folder for check in checks} >= {"tokenizer", "policy", "card.json", "eval"}
+    assert [problem for check in checks for problem in check.problems] == []

@@ -1,3 +1,5 @@
 from vqbet_cli.cli.app import main
 
-main()
+# Guarded: a spawned child process (the deploy recording's writer) imports this module too.
+if __name__ == "__main__":
+    main()

@@ -100,6 +100,66 @@ def test_a_refused_read_or_write_is_one_line_with_exit_code_74(cli, monkeypatch)
     assert result.stderr == "error: /data/out.zarr: No space left on device\n"
 
 
+def test_a_full_disk_names_the_store_being_written(cli, dp_store, tmp_path, monkeypatch) -> None:
+    from tests.data.test_store import fill_disk_under
+
+    out = tmp_path / "out" / "pusht.zarr"
+    fill_disk_under(monkeypatch, tmp_path / "out")
+    result = cli("data", "import", dp_store, "--format", "diffusion-policy", "--out", out)
+    assert result.code == 74
+    assert result.stderr == f"error: {out}: No space left on device\n"
+    assert list((tmp_path / "out").iterdir()) == []  # no partial store left behind
+
+
+def test_a_copy_that_fills_the_disk_names_the_file_written_not_its_source(cli, monkeypatch) -> None:
+    import errno
+
+    import vqbet_cli.cli.zoo as zoo_cli
+
+    def copy_fails(*_: object) -> None:
+        # shutil's sendfile copy names its source first and the file it writes second.
+        raise OSError(errno.ENOSPC, "No space left on device", "/runs/a/w", None, "/zoo/x/w")
+
+    monkeypatch.setattr(zoo_cli, "_models", copy_fails)
+    result = cli("zoo", "list")
+    assert (result.code, result.stderr) == (74, "error: /zoo/x/w: No space left on device\n")
+
+
+def test_a_refusal_that_names_no_file_names_the_command(cli, monkeypatch) -> None:
+    import errno
+
+    import vqbet_cli.cli.zoo as zoo_cli
+
+    def disk_full() -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(zoo_cli, "_models", disk_full)
+    result = cli("zoo", "list", "--json")
+    assert result.code == 74
+    assert result.stderr == (
+        "error: No space left on device (while running `vqbet zoo list`; the system named "
+        "no file, set VQBET_DEBUG=1 for the traceback)\n"
+    )
+
+
+def test_a_refused_read_of_a_store_names_the_file_and_exits_74(cli, dp_store, monkeypatch) -> None:
+    import io
+    from pathlib import Path
+
+    real_open = io.open
+
+    def refuse_chunks(file: object, mode: str = "r", *args: object, **kwargs: object):
+        if isinstance(file, str | Path) and Path(file).parent.name == "action":
+            raise PermissionError(13, "Permission denied", str(file))
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(io, "open", refuse_chunks)
+    result = cli("data", "validate", dp_store)
+    assert result.code == 74
+    assert result.stderr.startswith(f"error: {dp_store / 'data' / 'action'}/")
+    assert result.stderr.endswith(": Permission denied\n")
+
+
 def test_version(cli) -> None:
     from vqbet_cli import __version__
 

@@ -80,3 +80,66 @@ def test_deploy_in_float32_says_so_in_its_report_and_recording(cli, tmp_path: Pa
     assert result.code == 0, result.stderr
     assert json.loads(result.stdout)["inference_dtype"] == "float32"
     assert EpisodeStore.open(rec).attrs["inference_dtype"] == "float32"
+
+
+# Each fault's exit code through the command line, and the steps its recording keeps: all
+# before the faulty reading (3 episodes of 4 steps; the fault is at reading 5).
+FAULT_EXITS = [
+    ({"kind": "raise", "at": 5}, 7, "the driver failed while reading", 5),
+    ({"kind": "stall", "at": 5, "seconds": 3.0}, 7, "watchdog", 5),
+    ({"kind": "nan", "at": 5}, 7, "non-finite reading", 5),
+    # Stale readings 5 and 6 are recorded; the third in a row is more than --max-stale 2.
+    ({"kind": "drop_frames", "at": 5, "count": 30}, 7, "3 stale readings in a row", 7),
+    ({"kind": "runstop", "at": 5, "count": 2}, 0, "", 12),
+    ({"kind": "sigterm", "at": 5}, 130, "interrupted", 5),
+    ({"kind": "kill_recorder", "at": 5}, 74, "the recording process ended (killed by SIGKILL)", 5),
+]
+
+
+@pytest.mark.parametrize(
+    ("fault", "code", "message", "steps"), FAULT_EXITS, ids=[f[0]["kind"] for f in FAULT_EXITS]
+)
+def test_each_injected_fault_has_its_exit_code_and_a_valid_recording(
+    cli, tmp_path: Path, fault: dict, code: int, message: str, steps: int
+) -> None:
+    import yaml
+
+    from vqbet_cli.data.store import EpisodeStore
+
+    config = tmp_path / "faults.yaml"
+    config.write_text(yaml.safe_dump({"driver": {"faults": [fault]}}))
+    rec = tmp_path / "rec.zarr"
+    args = [*SIM[:-1], "1.0", "--robot-config", config, "--record", rec]
+    result = cli(*args, "--episodes", "3", "--max-steps", "4", "--max-stale", "2")
+    assert result.code == code, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    if code:
+        assert result.stderr.count("error:") == 1
+    assert validate_store(rec) == []
+    assert EpisodeStore.open(rec).n_steps == steps
+
+
+def test_a_killed_deployment_leaves_the_episodes_it_finished_in_place(tmp_path: Path) -> None:
+    """SIGKILL of `vqbet deploy` itself: the recording's child closes the store."""
+    import subprocess
+    import time
+
+    import yaml
+
+    from vqbet_cli.data.store import EpisodeStore
+
+    config = tmp_path / "faults.yaml"
+    config.write_text(yaml.safe_dump({"driver": {"faults": [{"kind": "sigkill", "at": 9}]}}))
+    rec = tmp_path / "rec.zarr"
+    args = [*SIM, "--robot-config", config, "--record", rec, "--episodes", "4", "--max-steps", "4"]
+    done = subprocess.run(
+        [sys.executable, "-m", "vqbet_cli", *map(str, args)], capture_output=True, timeout=120
+    )
+    assert done.returncode == -9
+    for _ in range(100):  # the child finishes on its own, after its parent is gone
+        if rec.exists():
+            break
+        time.sleep(0.1)
+    assert validate_store(rec) == []
+    assert list(EpisodeStore.open(rec).lengths) == [4, 4]
+    assert not list(tmp_path.glob(".rec.zarr.*"))  # no temporary folder left behind

@@ -154,3 +154,61 @@ def test_open_explains_what_is_not_a_store(tmp_path: Path, make: str) -> None:
         path.mkdir()
     with pytest.raises(DataError, match="no such file|not a Zarr store"):
         EpisodeStore.open(path)
+
+
+# ----- a full disk and a refused read name the store ------------------------------------------
+def fill_disk_under(monkeypatch: pytest.MonkeyPatch, folder: Path) -> None:
+    """Make every file opened for writing under `folder` land on /dev/full: its writes fail
+    with a real ENOSPC from the kernel, which names no file."""
+    import io
+
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full on this system")
+    real_open = io.open
+
+    def open_on_a_full_disk(file: object, mode: str = "r", *args: object, **kwargs: object):
+        inside = isinstance(file, str | Path) and Path(file).is_relative_to(folder)
+        if inside and any(flag in mode for flag in "wax+"):
+            return real_open("/dev/full", mode.replace("x", "w"), *args, **kwargs)
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(io, "open", open_on_a_full_disk)
+
+
+def test_writes_to_a_full_disk_name_the_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    path = tmp_path / "s.zarr"
+    store = EpisodeStore.create(path, env=None, fps=10, obs_keys=["obs"], action_keys=["action"])
+    fill_disk_under(monkeypatch, tmp_path)
+    store.append_episode(_episode(np.random.default_rng(0), 5))
+    with pytest.raises(OSError) as caught:
+        store.close()
+    assert (caught.value.errno, caught.value.filename) == (errno.ENOSPC, str(path))
+    with pytest.raises(OSError) as caught:
+        EpisodeStore.create(tmp_path / "t.zarr", env=None, fps=10)
+    assert (caught.value.errno, caught.value.filename) == (errno.ENOSPC, str(tmp_path / "t.zarr"))
+
+
+def test_a_refused_read_is_the_systems_not_a_corrupt_store(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import io
+
+    _make(tmp_path / "s.zarr", [5, 7])
+    store = EpisodeStore.open(tmp_path / "s.zarr")
+    chunks = tmp_path / "s.zarr" / "data" / "action"
+    real_open = io.open
+
+    def refuse_chunks(file: object, mode: str = "r", *args: object, **kwargs: object):
+        if isinstance(file, str | Path) and Path(file).parent == chunks:
+            raise PermissionError(13, "Permission denied", str(file))
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(io, "open", refuse_chunks)
+    # Not a DataError ("cannot decode the chunk"): the file is there, the system refused it.
+    with pytest.raises(PermissionError) as caught:
+        store.read("action")
+    assert Path(caught.value.filename).parent == chunks

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from vqbet_cli.robots.loop import (
 )
 from vqbet_cli.robots.recording import STOP_REASONS, DeployRecording
 from vqbet_cli.robots.safety import SafetyLimits
+from vqbet_cli.robots.watchdog import Watchdog
 from vqbet_cli.signals import sigterm_as_interrupt
 
 
@@ -46,7 +48,7 @@ def test_episodes_run_at_the_seeds_and_are_recorded(tmp_path: Path) -> None:
     robot, policy = FakeRobot(episode_steps=10), FakePolicy()
     summary, store = _deploy(robot, policy, tmp_path, episodes=2, seed=500)
     assert policy.keys == [500, 501]  # sampling streams keyed by episode seed, as in eval
-    assert [len(e.steps) for e in summary.episodes] == [10, 10]
+    assert [e.n_steps for e in summary.episodes] == [10, 10]
     assert validate_store(tmp_path / "rec.zarr") == []
     assert store.n_episodes == 2 and store.n_steps == 20
     np.testing.assert_allclose(store.episode(0)["action"][:3], [[0, 0], [1, -1], [2, -2]])
@@ -219,3 +221,32 @@ def test_loop_options_out_of_range_are_refused_by_their_option(
 ) -> None:
     with pytest.raises(UsageError, match=message):
         LoopConfig(**cfg).validate()
+
+
+class SlowRecording(DeployRecording):
+    """A recording on a slow disk: each episode takes longer to write than the watchdog."""
+
+    def add_episode(self, steps, meta) -> None:
+        time.sleep(0.5)
+        super().add_episode(steps, meta)
+
+
+def test_a_slow_recording_between_episodes_is_not_a_stall(tmp_path: Path) -> None:
+    robot = FakeRobot(episode_steps=5)
+    recording = SlowRecording(tmp_path / "rec.zarr", env="fake", hz=100.0, force=False, attrs={})
+    config = LoopConfig(hz=100.0, episodes=3, watchdog_s=0.2)
+    with robot:
+        summary = run_deployment(robot, FakePolicy(), config, recording)
+    assert summary.stopped_by is None and not summary.watchdog_fired
+    store = EpisodeStore.open(tmp_path / "rec.zarr")
+    assert list(store.lengths) == [5, 5, 5] and validate_store(tmp_path / "rec.zarr") == []
+
+
+def test_the_watchdog_guards_only_while_armed() -> None:
+    fired: list[bool] = []
+    with Watchdog(0.05, lambda: fired.append(True)) as watchdog:
+        time.sleep(0.2)  # not armed yet: silence is no stall
+        assert not fired
+        watchdog.arm()
+        time.sleep(0.2)
+        assert fired and watchdog.fired

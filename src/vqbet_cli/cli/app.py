@@ -73,6 +73,37 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def _refusal(exc: OSError, argv: list[str]) -> str:
+    """The place and the reason of a refused read or write, never a bare reason."""
+    from vqbet_cli.artifacts import WRITE_ERRNOS, copy_refusal
+
+    exc = copy_refusal(exc) or exc
+    reason = exc.strerror or (str(exc.args[0]) if exc.args else type(exc).__name__)
+    # A copy that fills the disk names its source first and the file written second.
+    if exc.filename2 is not None and exc.errno in WRITE_ERRNOS:
+        return f"{exc.filename2}: {reason}"
+    if exc.filename is not None:
+        return f"{exc.filename}: {reason}"
+    # Nothing named the file (a bug of ours, or a library's write): name the command.
+    return (
+        f"{reason} (while running `{_command_name(argv)}`; the system named no file, "
+        "set VQBET_DEBUG=1 for the traceback)"
+    )
+
+
+def _command_name(argv: list[str]) -> str:
+    """`vqbet` and the (sub)command words of `argv`, without its options and arguments."""
+    words = ["vqbet"]
+    command = typer.main.get_command(app)
+    for word in argv:
+        sub = getattr(command, "commands", {}).get(word)
+        if sub is None:
+            break
+        words.append(word)
+        command = sub
+    return " ".join(words)
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the command line and return its exit code (no sys.exit, for tests and embedding)."""
     try:
@@ -94,8 +125,9 @@ def run(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         return _fail(str(exc) or "interrupted", INTERRUPTED)
     except OSError as exc:  # the system refused a read or write: a full disk, permissions
-        where = f"{exc.filename}: " if exc.filename else ""
-        return _fail(f"{where}{exc.strerror or exc}", SYSTEM_IO_ERROR)
+        if os.environ.get("VQBET_DEBUG"):
+            traceback.print_exc()
+        return _fail(_refusal(exc, sys.argv[1:] if argv is None else argv), SYSTEM_IO_ERROR)
     except Exception as exc:  # a bug: still one line, with a way to get the details
         if os.environ.get("VQBET_DEBUG"):
             traceback.print_exc()

@@ -52,6 +52,15 @@ def deploy(
     watchdog: float = typer.Option(
         None, "--watchdog", help="Stop the robot after this many silent seconds (default 0.5)."
     ),
+    max_stale: int = typer.Option(
+        None,
+        "--max-stale",
+        help="Stop the robot after this many repeated readings in a row (default: as many"
+        " periods as the watchdog allows).",
+    ),
+    duration: float = typer.Option(
+        None, "--duration", help="Start no episode after this many seconds of the run."
+    ),
     threads: int = typer.Option(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
@@ -75,6 +84,8 @@ def deploy(
         on_miss=on_miss,
         max_misses=max_misses,
         watchdog_s=watchdog,
+        max_stale=max_stale,
+        duration_s=duration,
         dry_run=dry_run,
     )
     cfg.validate()
@@ -117,9 +128,9 @@ def deploy(
 
 
 def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str, dtype: str) -> Any:
-    from vqbet_cli.robots.recording import DeployRecording
+    from vqbet_cli.robots.recorder import BackgroundRecording
 
-    return DeployRecording(
+    return BackgroundRecording(
         record,
         env=bot.spec.env or bot.spec.name,
         hz=cfg.hz,
@@ -160,6 +171,7 @@ def _print_summary(report: dict[str, Any]) -> None:
         ("loop period p50 / p99 (ms)", f"{per['p50']:.1f} / {per['p99']:.1f}"),
         ("jitter p99 (ms)", f"{report['jitter_ms_p99']:.1f}"),
         ("deadline misses", str(report["deadline_misses"])),
+        ("stale readings", str(report["stale_readings"])),
         ("limit activations", str(report["limit_activations_total"])),
         ("runstop blocks", str(report["runstop_blocks"])),
     ]

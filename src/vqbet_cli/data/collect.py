@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.artifacts import ensure_writable_target, replace_path
+from vqbet_cli.artifacts import ensure_writable_target, naming, replace_path
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.takeover import Takeover, check_takeover, run_lead_in
 from vqbet_cli.envs.registry import get_spec, make_env, resolve_target
@@ -223,32 +223,38 @@ def collect_episodes(
     modes: dict[int, int] = {}
     successes = taken_over = 0
     interrupted = False
-    try:
-        for done, ep in enumerate(
-            _episodes(env_name, seeds, noise, workers, record_clean, mistakes, takeover),
-            start=1,
-        ):
-            store.append_episode(
-                {"obs": ep.obs, "action": ep.actions},
-                {
-                    "mode": np.int64(ep.mode),
-                    "env_mode": np.int64(ep.env_mode),
-                    "success": np.bool_(ep.success),
-                    "seed": np.int64(ep.seed),
-                    "lead_in": np.int64(ep.lead_in),
-                },
-            )
-            successes += ep.success
-            taken_over += ep.lead_in > 0
-            modes[ep.mode] = modes.get(ep.mode, 0) + 1
-            if progress:
-                progress(done, episodes)
-    except KeyboardInterrupt:
-        interrupted = True
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    store.close()
+    # A refused write names the output, not its temporary, and leaves nothing behind.
+    with naming(out, temporary=tmp, writes_only=True):
+        try:
+            for done, ep in enumerate(
+                _episodes(env_name, seeds, noise, workers, record_clean, mistakes, takeover),
+                start=1,
+            ):
+                store.append_episode(
+                    {"obs": ep.obs, "action": ep.actions},
+                    {
+                        "mode": np.int64(ep.mode),
+                        "env_mode": np.int64(ep.env_mode),
+                        "success": np.bool_(ep.success),
+                        "seed": np.int64(ep.seed),
+                        "lead_in": np.int64(ep.lead_in),
+                    },
+                )
+                successes += ep.success
+                taken_over += ep.lead_in > 0
+                modes[ep.mode] = modes.get(ep.mode, 0) + 1
+                if progress:
+                    progress(done, episodes)
+        except KeyboardInterrupt:
+            interrupted = True
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        try:
+            store.close()
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     n = store.n_episodes
     if n == 0:
         shutil.rmtree(tmp, ignore_errors=True)

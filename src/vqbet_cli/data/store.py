@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from vqbet_cli.artifacts import naming
 from vqbet_cli.errors import DataError
 
 FORMAT_NAME = "vqbet-episodes"
@@ -50,9 +51,20 @@ def open_zarr_group(path: Path, mode: str = "r") -> Any:
     if not ((path / ".zgroup").exists() or (path / "zarr.json").exists()):
         raise DataError(f"{path}: not a Zarr store (no .zgroup or zarr.json)")
     try:
-        return zarr.open_group(str(path), mode=mode)
+        with naming(path):
+            return zarr.open_group(str(path), mode=mode)
     except Exception as exc:  # zarr raises several types for unreadable metadata
+        if refused_by_the_system(exc):
+            raise
         raise DataError(f"{path}: cannot open as Zarr ({exc})") from exc
+
+
+def refused_by_the_system(exc: BaseException) -> bool:
+    """An OSError that is the system's refusal (permissions, a failing disk: exit 74), not
+    a malformed store, which a missing file is, or a corrupt chunk: a codec's OSError (gzip's
+    BadGzipFile) carries no errno."""
+    missing = isinstance(exc, FileNotFoundError | NotADirectoryError)
+    return isinstance(exc, OSError) and exc.errno is not None and not missing
 
 
 def layout_problems(group: Any) -> list[str]:
@@ -116,8 +128,11 @@ def iter_row_blocks(
     while pos < stop:
         end = min(stop, (pos // rows + 1) * rows)
         try:
-            block = arr[pos:end]
+            with naming(_location(arr)):
+                block = arr[pos:end]
         except Exception as exc:
+            if refused_by_the_system(exc):
+                raise
             raise DataError(
                 f"{arr.path}: cannot decode the chunk holding steps {pos}..{end - 1} "
                 f"(corrupt or truncated file: {exc})"
@@ -131,12 +146,21 @@ def read_array(arr: Any, sel: slice | None = None) -> np.ndarray:
     sel = slice(None) if sel is None else sel
     start, stop, _ = sel.indices(arr.shape[0])
     try:
-        return np.asarray(arr[start:stop])
-    except Exception:
+        with naming(_location(arr)):
+            return np.asarray(arr[start:stop])
+    except Exception as exc:
+        if refused_by_the_system(exc):
+            raise
         # Find the first chunk that does not decode, for a message the user can act on.
         for _ in iter_row_blocks(arr, start, stop):
             pass
         raise
+
+
+def _location(arr: Any) -> str:
+    """Where a Zarr array lies: its folder for a local store, else its path in the store."""
+    root = getattr(arr.store, "root", None)
+    return str(Path(root) / arr.path) if root is not None else arr.path
 
 
 def episode_starts(episode_ends: np.ndarray) -> np.ndarray:
@@ -168,7 +192,8 @@ class EpisodeStore:
             raise ValueError(f"mode must be 'r' or 'a', not {mode!r}")
         group = open_zarr_group(Path(path), mode="r+" if mode == "a" else "r")
         if mode == "a":
-            _drop_unfinished_episode(group)
+            with naming(path):
+                _drop_unfinished_episode(group)
         problems = layout_problems(group)
         if problems:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
@@ -197,25 +222,26 @@ class EpisodeStore:
         path = Path(path)
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise DataError(f"{path} already exists")
-        group = zarr.open_group(str(path), mode="w-", zarr_format=2)
-        group.create_group("data")
-        group.create_group("meta")
-        group.create_array(
-            EPISODE_ENDS, shape=(0,), chunks=(4096,), dtype="i8", compressors=_compressor()
-        )
-        group.attrs.update(
-            {
-                "format": FORMAT_NAME,
-                "version": SCHEMA_VERSION,
-                "env": env,
-                "fps": fps,
-                "obs_keys": list(obs_keys),
-                "action_keys": list(action_keys),
-                "goal_keys": list(goal_keys),
-                "image_keys": list(image_keys),
-                **dict(attrs or {}),
-            }
-        )
+        with naming(path):
+            group = zarr.open_group(str(path), mode="w-", zarr_format=2)
+            group.create_group("data")
+            group.create_group("meta")
+            group.create_array(
+                EPISODE_ENDS, shape=(0,), chunks=(4096,), dtype="i8", compressors=_compressor()
+            )
+            group.attrs.update(
+                {
+                    "format": FORMAT_NAME,
+                    "version": SCHEMA_VERSION,
+                    "env": env,
+                    "fps": fps,
+                    "obs_keys": list(obs_keys),
+                    "action_keys": list(action_keys),
+                    "goal_keys": list(goal_keys),
+                    "image_keys": list(image_keys),
+                    **dict(attrs or {}),
+                }
+            )
         return cls(group, path, writable=True)
 
     # ----- what is in it --------------------------------------------------------
@@ -328,6 +354,12 @@ class EpisodeStore:
         """Write buffered episodes: data first, then metadata, then their episode ends."""
         if not self._pending:
             return
+        with naming(self.path):
+            self._write_pending()
+        self._pending.clear()
+        self._pending_bytes = 0
+
+    def _write_pending(self) -> None:
         committed = len(self._ends) - len(self._pending)
         start = int(self._ends[committed - 1]) if committed else 0
         for key in self._pending[0][0]:
@@ -343,8 +375,6 @@ class EpisodeStore:
         ends = _complete_chunks(self._group[EPISODE_ENDS])
         ends.resize((len(self._ends),))
         ends[committed:] = self._ends[committed:]
-        self._pending.clear()
-        self._pending_bytes = 0
 
     def close(self) -> None:
         self.flush()
@@ -509,3 +539,17 @@ def missing_chunk_files(arr: Any, root: Path) -> list[str]:
         if not exists:
             missing.append(name)
     return missing
+
+
+def keep_first_episodes(path: Path, count: int) -> None:
+    """Cut a writable store back to its first `count` episodes.
+
+    For taking over a store whose writer was killed: whatever it wrote past the episodes
+    it had confirmed (an episode end, rows, metadata) is dropped, so they can be written
+    again without being doubled."""
+    group = open_zarr_group(Path(path), mode="r+")
+    ends = group[EPISODE_ENDS]
+    if ends.shape[0] < count:
+        raise DataError(f"{path}: holds {ends.shape[0]} episodes, fewer than {count}")
+    ends.resize((count,))
+    _drop_unfinished_episode(group)

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from vqbet_cli.errors import RobotError, UsageError
+from vqbet_cli.errors import RobotError, UsageError, VqbetError
 from vqbet_cli.robots.safety import SafetyLimiter
 
 # The observation key a state-based policy reads: a flat vector of the robot's state.
@@ -135,7 +137,8 @@ class Robot(ABC):
 
     def get_observation(self) -> Observation:
         self._require_connected()
-        return self._read()
+        with self._driver_call("reading the robot"):
+            return self._read()
 
     def limit(self, action: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """The action after every limit, and the names of the limits that changed it."""
@@ -160,7 +163,8 @@ class Robot(ABC):
         if self.runstopped():
             self.runstop_blocks += 1
             return None, hits
-        self._send(limited)
+        with self._driver_call("sending a command"):
+            self._send(limited)
         self.limiter.commit(limited)
         return limited, hits
 
@@ -168,6 +172,19 @@ class Robot(ABC):
         """Stop all motion now (safe to call at any time, from any thread, repeatedly)."""
         if self.connected:
             self._stop()
+
+    @contextmanager
+    def _driver_call(self, doing: str) -> Iterator[None]:
+        """A driver's own exception becomes a RobotError that says what was being done."""
+        try:
+            yield
+        except VqbetError:
+            raise
+        except Exception as exc:
+            raise RobotError(
+                f"robot '{self.spec.name}': the driver failed while {doing}:"
+                f" {type(exc).__name__}: {exc}"
+            ) from exc
 
     def _require_connected(self) -> None:
         if not self.connected:
