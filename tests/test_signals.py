@@ -25,6 +25,8 @@ def test_sigterm_during_training_leaves_a_checkpoint_at_the_step_reached(
     run = tmp_path / "run"
     command = [sys.executable, "-m", "vqbet_cli", "train", "--stage", "gpt", "--method", "bc"]
     command += ["--data", str(tiny_data), "--run", str(run), "--config", str(config)]
+    # An explicit thread count: on a busy machine the default adds a note to stderr.
+    command += ["--threads", "1"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     log = run / "policy" / "log.jsonl"

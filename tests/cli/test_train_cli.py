@@ -8,6 +8,12 @@ import pytest
 from tests.train.conftest import TINY_CONFIG, make_store
 
 
+@pytest.fixture(autouse=True)
+def _idle_machine(run_queue) -> None:
+    """No note on busy cores: on a loaded machine it would come before the one-line errors."""
+    run_queue(1)
+
+
 @pytest.fixture
 def tiny(tmp_path: Path) -> tuple[Path, Path]:
     config = tmp_path / "tiny.yaml"

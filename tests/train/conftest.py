@@ -34,6 +34,13 @@ train:
 """
 
 
+@pytest.fixture(autouse=True)
+def _idle_machine(run_queue) -> None:
+    """Training here sees an idle machine: on a loaded one, the note on busy cores would
+    come before the one-line errors these tests check."""
+    run_queue(1)
+
+
 def make_store(
     path: Path, obs_dim: int = 20, action_dim: int = 2, episodes: int = 6, seed: int = 0
 ) -> Path:

@@ -18,7 +18,9 @@ HELP = """Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt)
 
 --stage gpt loads the run's tokenizer, frozen, and refuses one whose hash is not the one
 the run recorded. Checkpoints are written every `checkpoint_every` steps; --resume
-continues from the last one and gives the same result as an uninterrupted run.
+continues from the last one and gives the same result as an uninterrupted run, bit for
+bit, even after a kill (SIGKILL, a power cut) at any moment. One training at a time holds
+a run: a second one started on it is refused.
 
 --eval-every N runs the policy in closed loop in the data's environment every N steps (and
 at the last), from seeds --eval-seed .. +--eval-episodes; each result is a line of
@@ -119,11 +121,13 @@ def run_stages(
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
+    from vqbet_cli.train.lock import run_lock
     from vqbet_cli.train.runs import (
         POLICY,
         TOKENIZER,
         discard_empty_run,
         new_run_dir,
+        recover_run,
         save_run_config,
     )
 
@@ -160,15 +164,18 @@ def run_stages(
         if stage in ("gpt", "all"):
             ensure_writable_target(run / POLICY / "manifest.json", force)
     created = not run.exists()
-    save_run_config(run, cfg)
-    if created and named_here:
-        err.print(f"new run: {run}", highlight=False)
-    try:
-        _train_stages(run, cfg, device, resume, tokenizer_stage, stage)
-    except BaseException:
-        if created:
-            discard_empty_run(run)
-        raise
+    # One training at a time in a run: a second is refused before it changes anything.
+    with run_lock(run):
+        recover_run(run)  # what a killed training left half-written
+        save_run_config(run, cfg)
+        if created and named_here:
+            err.print(f"new run: {run}", highlight=False)
+        try:
+            _train_stages(run, cfg, device, resume, tokenizer_stage, stage)
+        except BaseException:
+            if created:
+                discard_empty_run(run)
+            raise
 
 
 def _train_stages(

@@ -1,13 +1,16 @@
 """Checkpoints: model, optimiser, sampler and RNG state in safetensors + JSON (no pickle).
 
-A checkpoint folder is written under a temporary name and renamed into place, so a crash
-or Ctrl-C never leaves a half-written checkpoint; resuming from one reproduces the run
-that was not interrupted.
+A checkpoint folder is written under a temporary name and renamed into place, and an old
+one is renamed away before it is deleted, so a crash, Ctrl-C or SIGKILL never leaves a
+half-written `step_*` folder; resuming from one reproduces the run that was not
+interrupted. What a kill can leave (hidden temporary folders, a replaced checkpoint's
+backup) is tidied by `recover_checkpoints` when training starts again.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -19,6 +22,10 @@ from vqbet_cli.errors import ArtifactError
 
 KEEP = 2
 AVERAGED_FILE = "averaged.safetensors"
+# What every checkpoint holds (AVERAGED_FILE too, for a run that keeps an average).
+CHECKPOINT_FILES = ("model.safetensors", "state.safetensors", "state.json")
+# A checkpoint being pruned is renamed to this first, so no `step_*` is ever half-deleted.
+PRUNING_SUFFIX = ".pruning"
 
 
 def _flatten_optimizer(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -54,10 +61,13 @@ def save_checkpoint(
     extra: dict[str, Any] | None = None,
     keep: int = KEEP,
     averaged: torch.nn.Module | None = None,
+    generators: dict[str, torch.Generator] | None = None,
 ) -> Path:
     """Write `folder/step_XXXXXXX/` atomically and keep only the `keep` newest checkpoints.
 
-    `averaged`: the moving average of the weights, if the run keeps one (AVERAGED_FILE)."""
+    `averaged`: the moving average of the weights, if the run keeps one (AVERAGED_FILE).
+    `generators`: random number generators of the stage besides torch's global one (the
+    tokenizer's codebook re-seeding), saved so that a resumed run draws what it would have."""
     target = Path(folder) / f"step_{step:07d}"
     optim_tensors, optim_meta = _flatten_optimizer(optimizer.state_dict())
     with atomic_directory(target, force=True) as tmp:
@@ -70,19 +80,52 @@ def save_checkpoint(
                 **optim_tensors,
                 **{f"sampler.{k}": v for k, v in sampler_state.items()},
                 "rng.torch": torch.get_rng_state(),
+                **{f"rng.{name}": g.get_state() for name, g in (generators or {}).items()},
             },
         )
         (tmp / "state.json").write_text(
             json.dumps({"step": step, "optimizer": optim_meta, **(extra or {})}, indent=1)
         )
     for old in sorted(Path(folder).glob("step_*"))[:-keep]:
-        shutil.rmtree(old, ignore_errors=True)
+        remove_checkpoint(old)
     return target
 
 
+def remove_checkpoint(path: Path) -> None:
+    """Delete a checkpoint folder: renamed away first, so a kill midway leaves no `step_*`
+    with some of its files gone, only a hidden folder that the next start removes."""
+    doomed = path.with_name(f".{path.name}{PRUNING_SUFFIX}")
+    shutil.rmtree(doomed, ignore_errors=True)
+    os.replace(path, doomed)
+    shutil.rmtree(doomed, ignore_errors=True)
+
+
+def is_complete(path: Path) -> bool:
+    return all((Path(path) / name).is_file() for name in CHECKPOINT_FILES)
+
+
 def latest_checkpoint(folder: Path) -> Path | None:
-    found = sorted(p for p in Path(folder).glob("step_*") if (p / "state.json").exists())
+    """The newest complete checkpoint in `folder`, or None."""
+    found = sorted(p for p in Path(folder).glob("step_*") if p.is_dir() and is_complete(p))
     return found[-1] if found else None
+
+
+def recover_checkpoints(folder: Path) -> None:
+    """Tidy what a killed training left in a checkpoint folder (the caller is its only
+    writer): a checkpoint whose replacement was cut off between its two renames comes back
+    from its backup; temporary and half-pruned folders go, as does a `step_*` folder
+    missing files (pruned midway by a version that deleted in place)."""
+    from vqbet_cli.train.runs import recover_interrupted_writes
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    recover_interrupted_writes(folder)
+    for entry in folder.iterdir():
+        if entry.name.startswith(".") and entry.name.endswith(PRUNING_SUFFIX):
+            shutil.rmtree(entry, ignore_errors=True)
+        elif entry.name.startswith("step_") and entry.is_dir() and not is_complete(entry):
+            remove_checkpoint(entry)
 
 
 def load_checkpoint(
@@ -90,9 +133,11 @@ def load_checkpoint(
     model: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
     averaged: torch.nn.Module | None = None,
+    generators: dict[str, torch.Generator] | None = None,
 ) -> tuple[int, dict[str, torch.Tensor], dict[str, Any]]:
-    """Restore model, optimiser, the global RNG and (`averaged`) the weight average;
-    return (step, sampler state, extra)."""
+    """Restore model, optimiser, the global RNG, (`averaged`) the weight average and the
+    stage's own `generators` (those the checkpoint holds); return (step, sampler state,
+    extra)."""
     try:
         meta = json.loads((Path(path) / "state.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -108,5 +153,8 @@ def load_checkpoint(
     tensors = load_tensors(Path(path) / "state.safetensors")
     optimizer.load_state_dict(_unflatten_optimizer(tensors, meta.pop("optimizer")))
     torch.set_rng_state(tensors["rng.torch"])
+    for name, generator in (generators or {}).items():
+        if f"rng.{name}" in tensors:  # checkpoints made before it was saved lack it
+            generator.set_state(tensors[f"rng.{name}"])
     sampler = {k[len("sampler.") :]: v for k, v in tensors.items() if k.startswith("sampler.")}
     return int(meta.pop("step")), sampler, meta

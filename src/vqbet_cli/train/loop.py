@@ -13,11 +13,21 @@ from typing import Protocol
 import torch
 
 from vqbet_cli.artifacts import atomic_write_text
+from vqbet_cli.errors import ArtifactError
 from vqbet_cli.train.average import WeightAverage
-from vqbet_cli.train.checkpoint import KEEP, latest_checkpoint, load_checkpoint, save_checkpoint
+from vqbet_cli.train.checkpoint import (
+    KEEP,
+    latest_checkpoint,
+    load_checkpoint,
+    recover_checkpoints,
+    remove_checkpoint,
+    save_checkpoint,
+)
 from vqbet_cli.train.data import BatchSampler
 
 StepFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, float]]]
+# The fields of a log line the loop adds beside the step function's metrics.
+LOG_FIELDS = ("step", "lr", "samples_per_s", "elapsed_s")
 
 
 class LoopHook(Protocol):
@@ -50,17 +60,53 @@ def cosine_lr(base: float, step: int, total: int, warmup: int) -> float:
     return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
 
 
-def trim_log(log_path: Path, step: int) -> None:
-    """Drop the lines of a JSONL log whose "step" is after `step`."""
-    # A resumed run rewrites the steps after its checkpoint; drop their old lines.
-    if not log_path.exists():
-        return
-    kept = [
+def log_lines(log_path: Path) -> list[tuple[str, dict]]:
+    """The lines of a JSONL log with their records, in order (none when it does not exist).
+
+    A last line that does not parse is one a kill cut off as it was written: it is left
+    out. A bad line anywhere else is damage, refused."""
+    if not Path(log_path).exists():
+        return []
+    # Bytes, not text: a cut-off line may end inside a multi-byte character.
+    lines = [
         line
-        for line in log_path.read_text().splitlines()
-        if line.strip() and json.loads(line)["step"] <= step
+        for line in Path(log_path).read_bytes().decode("utf-8", errors="replace").splitlines()
+        if line.strip()
     ]
+    parsed = []
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):
+                break
+            raise ArtifactError(f"{log_path}: line {number} is not JSON (a damaged log)") from None
+        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
+            raise ArtifactError(f"{log_path}: line {number} has no training step")
+        parsed.append((line, record))
+    return parsed
+
+
+def read_log(log_path: Path) -> list[dict]:
+    """The records of a JSONL training log, a cut-off last line left out."""
+    return [record for _, record in log_lines(log_path)]
+
+
+def trim_log(log_path: Path, step: int) -> None:
+    """Drop the lines of a JSONL log whose "step" is after `step`, and a cut-off last line."""
+    # A resumed run rewrites the steps after its checkpoint; drop their old lines.
+    if not Path(log_path).exists():
+        return
+    kept = [line for line, record in log_lines(log_path) if record["step"] <= step]
     atomic_write_text(log_path, "".join(f"{line}\n" for line in kept))
+
+
+def last_logged_metrics(log_path: Path) -> dict[str, float]:
+    """The step function's metrics on the last line of a training log (none: empty)."""
+    records = read_log(log_path)
+    if not records:
+        return {}
+    return {k: v for k, v in records[-1].items() if k not in LOG_FIELDS}
 
 
 def train_loop(
@@ -82,9 +128,15 @@ def train_loop(
     keep_checkpoints: int = KEEP,
     hook: LoopHook | None = None,
     average: WeightAverage | None = None,
+    generators: dict[str, torch.Generator] | None = None,
 ) -> LoopResult:
     """Run `steps` optimisation steps; Ctrl-C saves a checkpoint before it propagates.
-    `average` follows the weights after every step and is checkpointed with them."""
+    `average` follows the weights after every step and is checkpointed with them, as are
+    the step function's own random `generators`.
+
+    A fresh run (not `resume`) removes the checkpoints and log of an earlier training in
+    `checkpoint_dir`: resuming from them, or pruning this run's newer steps in favour of
+    their higher ones, would mix two trainings."""
     from rich.progress import (
         BarColumn,
         Progress,
@@ -97,13 +149,18 @@ def train_loop(
 
     start_step, elapsed = 0, 0.0
     averaged = None if average is None else average.model
+    recover_checkpoints(checkpoint_dir)  # what a killed session left
     if resume and (ckpt := latest_checkpoint(checkpoint_dir)) is not None:
-        start_step, sampler_state, extra = load_checkpoint(ckpt, model, optimizer, averaged)
+        start_step, sampler_state, extra = load_checkpoint(
+            ckpt, model, optimizer, averaged, generators
+        )
         sampler.load_state(sampler_state)
         elapsed = float(extra.get("elapsed_s", 0.0))
         trim_log(log_path, start_step)
-    elif log_path.exists():
-        log_path.unlink()
+    else:
+        for stale in sorted(Path(checkpoint_dir).glob("step_*")):
+            remove_checkpoint(stale)
+        log_path.unlink(missing_ok=True)
     log_path.parent.mkdir(parents=True, exist_ok=True)
     metrics: dict[str, float] = {}
     step = start_step
@@ -128,6 +185,7 @@ def train_loop(
             {"elapsed_s": elapsed + time.perf_counter() - session_start},
             keep=keep_checkpoints,
             averaged=averaged,
+            generators=generators,
         )
 
     model.train()
@@ -186,4 +244,7 @@ def train_loop(
         rate = done * sampler.batch_size / max(session, 1e-9)
     else:  # resumed with nothing left to do: the rate the run trained at
         rate = steps * sampler.batch_size / max(elapsed, 1e-9)
-    return LoopResult(steps, seconds, rate, metrics)
+    # The last step is always logged: its line gives the final metrics, the same (to the
+    # log's rounding) whether the run was resumed or not, even when this session trained
+    # no step at all (resumed from its last checkpoint).
+    return LoopResult(steps, seconds, rate, last_logged_metrics(log_path) or metrics)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -12,6 +14,14 @@ from vqbet_cli.errors import ArtifactError, UsageError
 
 RUNS_ROOT = Path("runs")
 TOKENIZER, POLICY, EVAL = "tokenizer", "policy", "eval"
+# The training's lock (train/lock.py): hidden, so manifests and listings pass it by.
+LOCK_FILE = ".lock"
+
+# What artifacts.py's atomic writes leave when a kill cuts them off: a temporary file
+# (mkstemp: ".NAME.XXXXXXXX.tmp") or folder (".NAME.XXXXXXXX.partial"), and the backup of a
+# target being replaced (".NAME.old-PID").
+_TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.(tmp|partial)")
+_BACKUP = re.compile(r"\.(?P<target>.+)\.old-\d+")
 
 
 def newest_run(root: Path = RUNS_ROOT) -> Path:
@@ -39,8 +49,43 @@ def discard_empty_run(run: Path) -> None:
     refused device) would otherwise leave it behind, and it would pass for the newest run.
     """
     entries = list(run.iterdir()) if run.is_dir() else []
-    if [e.name for e in entries] == ["config.yaml"]:
+    if sorted(e.name for e in entries if e.name != LOCK_FILE) in ([], ["config.yaml"]):
         shutil.rmtree(run)
+
+
+def recover_interrupted_writes(folder: Path) -> None:
+    """Undo what atomic writes cut off by a kill (SIGKILL, a power cut) left in `folder`.
+
+    A target whose replacement was stopped between its two renames is restored from its
+    backup (which is whole: the backup is the old target, renamed); a backup whose
+    replacement landed, and every temporary file and folder, are removed. Only call it
+    where nothing else is writing (the run's lock held)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    for entry in sorted(folder.iterdir()):
+        if (backup := _BACKUP.fullmatch(entry.name)) is not None:
+            target = folder / backup["target"]
+            if target.exists() or target.is_symlink():
+                _remove(entry)
+            else:
+                os.replace(entry, target)
+        elif _TEMPORARY.fullmatch(entry.name):
+            _remove(entry)
+
+
+def recover_run(run: Path) -> None:
+    """Tidy the folders a killed training of `run` wrote in (its checkpoint folders are
+    the training loop's to tidy, when it starts)."""
+    for folder in (Path(run), Path(run) / TOKENIZER, Path(run) / POLICY):
+        recover_interrupted_writes(folder)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def load_run_config(run: Path) -> RunConfig:

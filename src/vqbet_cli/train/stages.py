@@ -49,7 +49,7 @@ from vqbet_cli.train.data import (
     split_episodes,
     step_windows,
 )
-from vqbet_cli.train.loop import LoopResult, train_loop
+from vqbet_cli.train.loop import LoopResult, read_log, train_loop
 from vqbet_cli.train.precision import autocast, check_precision
 from vqbet_cli.train.runs import (
     POLICY,
@@ -125,6 +125,7 @@ def train_tokenizer(
     if resume:
         kept = finished_tokenizer_metrics(out, cfg, demos)
         if kept is not None:  # nothing left to train: leave its files as they are
+            record_tokenizer(run, cfg, demos)
             return kept
     train_eps, hold_eps = tokenizer_split(demos, cfg)
     chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
@@ -165,6 +166,7 @@ def train_tokenizer(
         log_every=50,
         resume=resume,
         description="tokenizer",
+        generators={"codebooks": vq_gen},
     )
     tok.cpu()
     tok.eval()
@@ -174,7 +176,22 @@ def train_tokenizer(
         metrics["holdout"] = tokenizer_metrics(tok, tokenizer_chunks(demos, hold_eps, tcfg.chunk))
         metrics["holdout_episodes"] = hold_eps.tolist()
     save_tokenizer(out, tok, metrics, demos)
-    manifest = read_manifest(out, "tokenizer")
+    record_tokenizer(run, cfg, demos)
+    return metrics
+
+
+def record_tokenizer(run: Path, cfg: RunConfig, demos: Demonstrations) -> None:
+    """Record the run's tokenizer (its hash) in the run manifest, with no policy yet.
+
+    Left as it is when it already records it: a resumed run whose tokenizer is finished
+    keeps its policy. A run killed after writing its tokenizer and before recording it
+    gets the record here, or its policy stage would refuse the tokenizer."""
+    manifest = read_manifest(Path(run) / TOKENIZER, "tokenizer")
+    recorded = {}
+    if (Path(run) / "manifest.json").exists():
+        recorded = read_manifest(run, "run", verify=False)
+    if recorded.get("tokenizer_hash") == manifest["content_hash"]:
+        return
     update_run_manifest(
         run,
         data=str(cfg.data),
@@ -182,7 +199,6 @@ def train_tokenizer(
         tokenizer_hash=manifest["content_hash"],
         policy_hash=None,
     )
-    return metrics
 
 
 def finished_tokenizer_metrics(
@@ -655,8 +671,7 @@ def load_policy_folder(root: Path) -> tuple[torch.nn.Module, dict[str, Any]]:
 
 def _step_metrics(run: Path, step: int, model: torch.nn.Module, cfg: RunConfig) -> dict[str, Any]:
     """The metrics.json of a policy whose training stopped at `step` (its log line as final)."""
-    log = Path(run) / POLICY / "log.jsonl"
-    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    rows = read_log(Path(run) / POLICY / "log.jsonl")
     at_step = next((r for r in rows if r["step"] == step), {})
     return {
         "training": {
