@@ -22,6 +22,7 @@ import queue
 import shutil
 import signal
 import threading
+import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -60,8 +61,13 @@ class BackgroundRecording:
         self._proc = context.Process(
             target=_serve, args=(child, self.target), name=RECORDER_NAME, daemon=False
         )
-        self._proc.start()
+        try:
+            self._proc.start()
+        except BaseException:
+            shutil.rmtree(self.target.tmp, ignore_errors=True)
+            raise
         child.close()
+        self._wait_until_ready()
 
     @property
     def pid(self) -> int | None:
@@ -84,7 +90,7 @@ class BackgroundRecording:
         try:
             self._conn.send(("episode", episode))
         except (BrokenPipeError, EOFError, OSError):
-            self._fail("the recording process is gone")
+            self._fail(self._ended())
         self.check()
 
     def check(self) -> None:
@@ -95,7 +101,7 @@ class BackgroundRecording:
         if self._failure is None and not self._proc.is_alive():
             self._read_answers()  # what it said before it ended
             if self._failure is None:
-                self._fail(f"the recording process ended ({_exit_description(self._proc)})")
+                self._fail(self._ended())
         if self._failure is not None:
             self._take_over()
             raise RecordingError(
@@ -111,7 +117,7 @@ class BackgroundRecording:
                 self._conn.send(("close", None))
                 self._wait_for_child()
             except (BrokenPipeError, EOFError, OSError):
-                self._fail("the recording process is gone")
+                self._fail(self._ended())
             if self._failure is not None or self._proc.exitcode != 0:
                 self._take_over()
         self.closed = True
@@ -133,6 +139,31 @@ class BackgroundRecording:
         shutil.rmtree(self.target.tmp, ignore_errors=True)
 
     # ----- internals ----------------------------------------------------------------
+    def _wait_until_ready(self, timeout_s: float = 120.0) -> None:
+        """Block until the child runs, so that a child that cannot start is known before
+        anything moves."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self._conn.poll(0.1):
+                try:
+                    kind, _ = self._conn.recv()
+                except (EOFError, OSError):
+                    break
+                if kind == "ready":
+                    return
+            elif not self._proc.is_alive():
+                break
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join()
+        shutil.rmtree(self.target.tmp, ignore_errors=True)
+        raise RecordingError(
+            f"{self.out}: the recording process could not start"
+            f" ({_exit_description(self._proc)}); a Python script that deploys with a"
+            " recording must guard its entry point with `if __name__ == '__main__':`"
+            " (the process is spawned and imports the script), or use DeployRecording"
+        )
+
     def _read_answers(self) -> None:
         try:
             while self._conn.poll():
@@ -162,6 +193,10 @@ class BackgroundRecording:
                 self._read_answers()
                 break
         self._proc.join(timeout=30)
+
+    def _ended(self) -> str:
+        self._proc.join(timeout=5)
+        return f"the recording process ended ({_exit_description(self._proc)})"
 
     def _fail(self, reason: str) -> None:
         if self._failure is None:
@@ -217,6 +252,7 @@ def _serve(conn: Connection, target: RecordingTarget) -> None:
 
     threading.Thread(target=receive, name="vqbet-recorder-inbox", daemon=True).start()
     recording = DeployRecording.resume(target)
+    _tell(conn, ("ready", None))
     while True:
         kind, payload = inbox.get()
         try:
