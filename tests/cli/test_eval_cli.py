@@ -30,6 +30,7 @@ def test_eval_writes_report_plots_and_outcomes(cli, in_tmp: Path) -> None:
     assert sum(shown["data_outcomes"].values()) == 8
     assert shown["data_entropy_bits"] > 0
     assert set(shown) >= {"outcomes", "entropy_bits", "p1", "p2", "policy_s", "env_s"}
+    assert shown["batch"] == 3  # the default: every episode at once, when they fit
     (folder,) = _eval_folders(in_tmp)
     names = {p.name for p in folder.iterdir()}
     assert names == {

@@ -58,6 +58,27 @@ def test_the_installed_mujoco_loads_the_kitchen() -> None:
     check_mujoco()  # the pinned release: construction works (every test here builds one)
 
 
+def test_the_first_kitchens_made_are_freed_once_closed() -> None:
+    # A fresh interpreter, so that mujoco (and PyOpenGL, which kept the importing stack
+    # alive through a stored ImportError) is first imported while the envs are being made.
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, weakref\n"
+        "from vqbet_cli.evaluate.envgroup import EnvGroup\n"
+        "group = EnvGroup('kitchen', 2)\n"
+        "refs = [weakref.ref(env) for env in group._local.envs.values()]\n"
+        "group.close()\n"
+        "del group\n"
+        "gc.collect()\n"
+        "print(sum(ref() is not None for ref in refs))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-1] == "0"
+
+
 def _expert(env: KitchenEnv, tasks: list[str]) -> KitchenExpert:
     # Any task list (also shorter than 4), for the scripts one at a time.
     expert = KitchenExpert.__new__(KitchenExpert)

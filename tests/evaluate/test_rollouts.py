@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vqbet_cli.errors import VqbetError
+from vqbet_cli.envs.registry import make_env
+from vqbet_cli.errors import UsageError, VqbetError
+from vqbet_cli.evaluate import envgroup
 from vqbet_cli.evaluate.envgroup import EnvGroup
 from vqbet_cli.evaluate.rollouts import Timing, run_episodes, summarise
 from vqbet_cli.models.policy import load_policy
@@ -29,7 +31,8 @@ def test_batched_equals_sequential_and_workers(blockpush_policy) -> None:
     workers = run_episodes(
         blockpush_policy, "blockpush", seeds, record=True, batch_size=4, workers=2
     )
-    assert _trace(batched) == _trace(sequential) == _trace(workers)
+    default = run_episodes(blockpush_policy, "blockpush", seeds, record=True)  # what fits
+    assert _trace(batched) == _trace(sequential) == _trace(workers) == _trace(default)
     assert summarise("blockpush", seeds, batched) == summarise("blockpush", seeds, sequential)
     # The episodes really differ in length, so rows dropped out mid-batch.
     assert len({e.steps for e in batched}) > 1
@@ -124,3 +127,49 @@ def test_traced_sampling_graph_equals_the_eager_modules() -> None:
     b = run_episodes(eager, "blockpush", seeds, record=True)
     assert fast._traced and eager._traced is False
     assert _trace(a) == _trace(b)
+
+
+def test_each_batch_is_closed_before_the_next_is_made(blockpush_policy, monkeypatch) -> None:
+    made: list[object] = []
+    closed: set[int] = set()
+    open_when_made: list[int] = []
+
+    def make_tracked(name: str, **kwargs: object) -> object:
+        env = make_env(name, **kwargs)
+        close = env.close
+
+        def tracked_close() -> None:
+            closed.add(id(env))
+            close()
+
+        env.close = tracked_close
+        open_when_made.append(sum(id(e) not in closed for e in made))
+        made.append(env)
+        return env
+
+    monkeypatch.setattr(envgroup, "make_env", make_tracked)
+    run_episodes(blockpush_policy, "blockpush", [1, 2, 3, 4, 5], batch_size=2)
+    assert open_when_made == [0, 1, 0, 1, 0]  # only the batch being made is open
+    assert closed == {id(e) for e in made}
+
+
+def test_a_closed_group_holds_no_environment_and_refuses_steps() -> None:
+    group = EnvGroup("blockpush", 2)
+    envs = group._local
+    group.close()
+    assert envs is not None and envs.envs == {}
+    with pytest.raises(VqbetError, match="closed"):
+        group.reset([0, 1])
+
+
+def test_record_can_keep_only_the_observations(blockpush_policy) -> None:
+    seeds = [300, 301]
+    everything = run_episodes(blockpush_policy, "blockpush", seeds, record=True)
+    obs_only = run_episodes(blockpush_policy, "blockpush", seeds, record=("obs",))
+    for full, slim in zip(everything, obs_only, strict=True):
+        assert np.array_equal(np.stack(full.obs), np.stack(slim.obs))
+        assert len(full.rewards) == len(full.codes) == full.steps
+        assert not (slim.actions or slim.codes or slim.scores or slim.rewards or slim.states)
+        assert slim.summary() == full.summary()
+    with pytest.raises(UsageError, match="cannot record"):
+        run_episodes(blockpush_policy, "blockpush", seeds, record=("pixels",))

@@ -111,7 +111,12 @@ def evaluate(
         None, "--mask-dead-codes/--no-mask-dead-codes", help=MASK_HELP
     ),
     batch: int = typer.Option(
-        50, "--batch", help="Environments stepped side by side (1 = one episode at a time)."
+        None,
+        "--batch",
+        help=(
+            "Environments stepped side by side (default: as many as fit in 2 GB or half the"
+            " available memory, at most 50; 1 = one episode at a time)."
+        ),
     ),
     workers: int = typer.Option(
         1, "--workers", help="Processes stepping the environments (1 = in this process)."
@@ -143,7 +148,7 @@ def evaluate(
         return
     if episodes < 1:
         raise UsageError("--episodes must be >= 1")
-    if batch < 1 or workers < 1:
+    if (batch is not None and batch < 1) or workers < 1:
         raise UsageError("--batch and --workers must be >= 1")
     require_at_least(0, seed=seed, sample_seed=sample_seed)
     use_threads(threads)
@@ -167,7 +172,7 @@ def evaluate(
 class EvalOptions:
     episodes: int
     seed: int
-    batch: int = 50
+    batch: int | None = None  # None: what fits in memory (evaluate/budget.py)
     workers: int = 1
     data: Path | None = None
     plots: bool = True
@@ -183,6 +188,7 @@ def run_evaluation(
     from vqbet_cli import __version__
     from vqbet_cli.artifacts import atomic_write_text, sha256_file
     from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.evaluate.budget import default_batch_size
     from vqbet_cli.evaluate.report import write_report
     from vqbet_cli.evaluate.rollouts import (
         Timing,
@@ -193,6 +199,7 @@ def run_evaluation(
     )
 
     seeds = list(range(options.seed, options.seed + options.episodes))
+    batch = options.batch or default_batch_size(env, options.episodes)
     timing = Timing()
     start = time.perf_counter()
     with progress_bar("evaluating", total=options.episodes) as bar:
@@ -200,8 +207,9 @@ def run_evaluation(
             loaded,
             env,
             seeds,
-            record=options.plots,
-            batch_size=options.batch,
+            # The plots need each step's observation; nothing else per step is kept.
+            record=("obs",) if options.plots else False,
+            batch_size=batch,
             workers=options.workers,
             progress=lambda done, total: bar.update(done, total),
             timing=timing,
@@ -214,7 +222,7 @@ def run_evaluation(
     metrics["wall_s"] = round(wall, 2)
     metrics["policy_s"] = round(timing.policy_s, 2)
     metrics["env_s"] = round(timing.env_s, 2)
-    metrics["batch"], metrics["workers"] = options.batch, options.workers
+    metrics["batch"], metrics["workers"] = batch, options.workers
     metrics.update(measure_latency(loaded, env, options.seed))
     metrics["policy"] = loaded.info.get("path")
     metrics["policy_hash"] = loaded.info.get("content_hash")

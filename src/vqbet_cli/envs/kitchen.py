@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -69,6 +70,7 @@ def check_mujoco(version: str | None = None) -> None:
                 "the kitchen environment needs mujoco and gymnasium-robotics: "
                 "pip install 'mujoco<3.12' gymnasium-robotics"
             ) from None
+        release_import_frames()
         version = mujoco.__version__
     parts = tuple(int(p) for p in version.split(".")[:2] if p.isdigit())
     if parts >= FIRST_BAD_MUJOCO:
@@ -76,6 +78,19 @@ def check_mujoco(version: str | None = None) -> None:
             f"mujoco {version} breaks gymnasium-robotics' Franka Kitchen (its joint-type "
             "comparison fails from 3.12 on): pip install 'mujoco<3.12'"
         )
+
+
+def release_import_frames() -> None:
+    """Let go of the call stack that first imported mujoco.
+
+    PyOpenGL 4 (imported by mujoco) keeps the ImportError of its optional accelerator in
+    `OpenGL._dispatch._IMPORT_ERROR`. Its traceback holds the frames of that import and,
+    through them, every caller's: the first KitchenEnv and the evaluation batch it belonged
+    to stayed alive to the end of the process (docs/memory.md)."""
+    dispatch = sys.modules.get("OpenGL._dispatch")
+    error = getattr(dispatch, "_IMPORT_ERROR", None)
+    if isinstance(error, BaseException):
+        error.__traceback__ = None
 
 
 def _kitchen_module() -> Any:
@@ -86,6 +101,7 @@ def _kitchen_module() -> Any:
 
     with contextlib.redirect_stderr(io.StringIO()):
         from gymnasium_robotics.envs.franka_kitchen import kitchen_env
+    release_import_frames()
     return kitchen_env
 
 

@@ -91,6 +91,13 @@ class _Envs:
     def _frame(self, row: int) -> np.ndarray | None:
         return self.envs[row].render() if self.render else None
 
+    def close(self) -> None:
+        """Close every environment and let go of it. Whatever still refers to this object
+        (a stack frame kept by a stored exception, say) then holds no simulation."""
+        envs, self.envs = self.envs, {}
+        for env in envs.values():
+            env.close()
+
 
 def _serve(conn: Connection, env_name: str, rows: list[int], render_size: int | None) -> None:
     try:
@@ -102,6 +109,7 @@ def _serve(conn: Connection, env_name: str, rows: list[int], render_size: int | 
     while True:
         command, payload = conn.recv()
         if command == "close":
+            envs.close()
             conn.close()
             return
         try:
@@ -175,6 +183,8 @@ class EnvGroup:
         if self._local is not None:
             method = getattr(self._local, command)
             return method(per_row, *extra)
+        if not self._conns:
+            raise VqbetError("the environment group is closed")
         parts: list[dict[int, Any]] = [{} for _ in self._conns]
         for row, value in per_row.items():
             parts[self._owner[row]][row] = value
@@ -187,6 +197,10 @@ class EnvGroup:
         return merged
 
     def close(self) -> None:
+        """Close the environments: each batch's are released before the next is made."""
+        if self._local is not None:
+            local, self._local = self._local, None
+            local.close()
         for conn in self._conns:
             try:
                 conn.send(("close", None))

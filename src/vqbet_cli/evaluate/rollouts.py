@@ -7,7 +7,7 @@ step for every environment still running (`act_batch`); finished ones drop out.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,11 +15,13 @@ import numpy as np
 
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import UsageError
-from vqbet_cli.evaluate.envgroup import EnvGroup, scalar_info
+from vqbet_cli.evaluate.envgroup import EnvGroup, StepResult, scalar_info
 from vqbet_cli.evaluate.stats import latency_summary, proportion_interval
 from vqbet_cli.models.policy import Policy
 
 Progress = Callable[[int, int], None]
+# What `record=True` keeps of every step; `record` may also name a subset of these.
+RECORDED = frozenset({"obs", "actions", "states", "codes", "scores", "rewards"})
 
 
 @dataclass
@@ -29,6 +31,7 @@ class Episode:
     success: bool = False
     final_info: dict[str, Any] = field(default_factory=dict)  # the last step's scalar info
     peak: dict[str, float] = field(default_factory=dict)  # running max of numeric info
+    # The per-step lists below fill only with `record` (frames: with `render_size`).
     obs: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
@@ -62,23 +65,31 @@ def run_episodes(
     env_name: str,
     seeds: list[int],
     *,
-    record: bool = False,
+    record: bool | Collection[str] = False,
     render_size: int | None = None,
-    batch_size: int = 50,
+    batch_size: int | None = None,
     workers: int = 1,
     progress: Progress | None = None,
     timing: Timing | None = None,
 ) -> list[Episode]:
-    """One episode per seed, `batch_size` environments at a time over `workers` processes;
-    with `render_size`, each episode keeps its frames.
+    """One episode per seed, `batch_size` environments at a time over `workers` processes
+    (default: as many as fit in memory, `default_batch_size`); each batch's environments
+    are closed before the next batch's are made. `record=True` keeps every step's
+    observation, action, state, codes, score and reward; a collection of RECORDED names
+    keeps only those. With `render_size`, each episode keeps its frames.
 
     Each episode's sampling stream is keyed by its seed, so the episodes' results do not
     depend on `batch_size` or `workers`: batch_size 1 is plain sequential evaluation."""
+    from vqbet_cli.evaluate.budget import default_batch_size
+
+    if batch_size is None:
+        batch_size = default_batch_size(env_name, len(seeds))
     if batch_size < 1 or workers < 1:
         raise UsageError("batch size and workers must be >= 1")
     if seeds and min(seeds) < 0:
         # Caught here so library callers get the same line as the CLI, not gymnasium's error.
         raise UsageError(f"episode seeds must be >= 0 (got {min(seeds)})")
+    kept = recorded_fields(record)
     timing = timing if timing is not None else Timing()
     results: list[Episode] = []
     for begin in range(0, len(seeds), batch_size):
@@ -88,15 +99,25 @@ def run_episodes(
             if progress:
                 progress(before + done_in_batch, len(seeds))
 
-        results += _run_batch(policy, env_name, batch, record, render_size, workers, timing, report)
+        results += _run_batch(policy, env_name, batch, kept, render_size, workers, timing, report)
     return results
+
+
+def recorded_fields(record: bool | Collection[str]) -> frozenset[str]:
+    """The per-step lists `run_episodes` fills for this `record` argument."""
+    if isinstance(record, bool):
+        return RECORDED if record else frozenset()
+    fields = frozenset(record)
+    if not fields <= RECORDED:
+        raise UsageError(f"cannot record {sorted(fields - RECORDED)}; known: {sorted(RECORDED)}")
+    return fields
 
 
 def _run_batch(
     policy: Policy,
     env_name: str,
     seeds: list[int],
-    record: bool,
+    kept: frozenset[str],
     render_size: int | None,
     workers: int,
     timing: Timing,
@@ -121,23 +142,16 @@ def _run_batch(
             codes = policy.last_codes
             timing.policy_s += time.perf_counter() - start
             start = time.perf_counter()
-            steps = envs.step(active, actions, record=record)
+            steps = envs.step(active, actions, record="states" in kept)
             timing.env_s += time.perf_counter() - start
             keep: list[int] = []
             for k, (row, result) in enumerate(zip(active, steps, strict=True)):
                 episode = episodes[row]
-                if record:
-                    episode.obs.append(obs[k].copy())
-                    episode.actions.append(actions[k].copy())
-                    if codes is not None:
-                        episode.codes.append(codes[k].copy())
-                    if result.state is not None:
-                        episode.states.append(result.state)
-                    episode.scores.append(float(result.info.get(score_key, 0.0)))
+                step_codes = None if codes is None else codes[k]
+                _record_step(episode, kept, obs[k], actions[k], step_codes, result, score_key)
                 if result.frame is not None:
                     episode.frames.append(result.frame)
                 episode.steps += 1
-                episode.rewards.append(result.reward)
                 episode.record_info(result.info)
                 obs[k] = result.obs
                 if not (result.terminated or result.truncated):
@@ -152,24 +166,51 @@ def _run_batch(
     return episodes
 
 
+def _record_step(
+    episode: Episode,
+    kept: frozenset[str],
+    obs: np.ndarray,
+    action: np.ndarray,
+    codes: np.ndarray | None,
+    result: StepResult,
+    score_key: str,
+) -> None:
+    """Append what `kept` names of one step to the episode's lists."""
+    if "obs" in kept:
+        episode.obs.append(obs.copy())
+    if "actions" in kept:
+        episode.actions.append(action.copy())
+    if "codes" in kept and codes is not None:
+        episode.codes.append(codes.copy())
+    if "states" in kept and result.state is not None:
+        episode.states.append(result.state)
+    if "scores" in kept:
+        episode.scores.append(float(result.info.get(score_key, 0.0)))
+    if "rewards" in kept:
+        episode.rewards.append(result.reward)
+
+
 def measure_latency(
     policy: Policy, env_name: str, seed: int, steps: int = 200, warmup: int = 20
 ) -> dict[str, float]:
     """Per-step time of `act()` on one environment, after warm-up."""
     env = make_env(env_name)
-    obs, _ = env.reset(seed=seed)
-    policy.reset(1)
-    times = []
-    for step in range(steps + warmup):
-        start = time.perf_counter()
-        action = policy.act(obs)
-        elapsed = time.perf_counter() - start
-        if step >= warmup:
-            times.append(elapsed)
-        obs, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            obs, _ = env.reset(seed=seed)
-            policy.reset(1)
+    try:
+        obs, _ = env.reset(seed=seed)
+        policy.reset(1)
+        times = []
+        for step in range(steps + warmup):
+            start = time.perf_counter()
+            action = policy.act(obs)
+            elapsed = time.perf_counter() - start
+            if step >= warmup:
+                times.append(elapsed)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                obs, _ = env.reset(seed=seed)
+                policy.reset(1)
+    finally:
+        env.close()
     return latency_summary(times)
 
 
