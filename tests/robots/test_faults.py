@@ -195,3 +195,22 @@ def test_bad_fault_schedules_are_refused() -> None:
         parse_faults({"kind": "nan", "at": 1})
     with pytest.raises(UsageError, match="at >= 0"):
         parse_faults([{"kind": "stall", "at": -1}])
+
+
+def test_a_camera_that_drops_frames_repeats_its_last_frame(tmp_path: Path) -> None:
+    from vqbet_cli.robots.recording import DeployRecording
+
+    faults = [{"kind": "drop_frames", "at": 2, "count": 2}]
+    robot = SimRobot("pusht", RobotConfig(driver={"camera": 32, "faults": faults}))
+    assert robot.spec.cameras == {"scene": (32, 32, 3)}
+    recording = DeployRecording(tmp_path / "r.zarr", env="pusht", hz=100, force=False, attrs={})
+    with robot:
+        run_deployment(robot, WildPolicy(), LoopConfig(hz=100.0, max_steps=6), recording)
+    store = EpisodeStore.open(tmp_path / "r.zarr")
+    frames = store.read("camera_scene")
+    assert frames.shape == (6, 32, 32, 3) and frames.dtype == np.uint8
+    assert list(np.flatnonzero(store.read("stale"))) == [2, 3]
+    np.testing.assert_array_equal(frames[2], frames[1])
+    np.testing.assert_array_equal(frames[3], frames[1])
+    assert not np.array_equal(frames[4], frames[1])  # fresh frames again, the agent moved
+    assert validate_store(tmp_path / "r.zarr") == []
