@@ -143,3 +143,12 @@ def test_a_killed_deployment_leaves_the_episodes_it_finished_in_place(tmp_path: 
     assert validate_store(rec) == []
     assert list(EpisodeStore.open(rec).lengths) == [4, 4]
     assert not list(tmp_path.glob(".rec.zarr.*"))  # no temporary folder left behind
+
+
+def test_duration_ends_the_run_between_episodes(cli) -> None:
+    result = cli(*SIM, "--episodes", "500", "--max-steps", "3", "--duration", "0.5", "--json")
+    assert result.code == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert 1 <= report["episodes"] < 500
+    assert all(e["steps"] == 3 for e in report["per_episode"])  # none cut short
+    assert cli(*SIM, "--duration", "0").code == 2
