@@ -439,7 +439,9 @@ def parse_args() -> argparse.Namespace:
         epilog="\n".join(__doc__.splitlines()[2:]),
     )  # fmt: skip
     parser.add_argument("--kills", type=int, default=12, help="SIGKILLs to send (>= 4).")
-    parser.add_argument("--seed", type=int, default=0, help="Seed of the kill moments.")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="Seed of the kill moments and of the demos."
+    )
     parser.add_argument("--out", type=Path, default=Path("kill_resume.json"), help="Report.")
     parser.add_argument("--work", type=Path, help="Folder for the runs (default: temporary).")
     parser.add_argument("--keep", action="store_true", help="Keep the runs afterwards.")
