@@ -76,3 +76,27 @@ def test_a_script_without_a_main_guard_is_told_why_the_child_cannot_start(
     assert done.returncode != 0
     assert b"if __name__ == '__main__':" in done.stderr
     assert not list(tmp_path.glob(".r.zarr.*"))  # its temporary folder is gone
+
+
+def test_a_close_that_fails_keeps_the_episodes_already_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    from vqbet_cli.robots.recording import DeployRecording
+
+    recording = BackgroundRecording(tmp_path / "r.zarr", env="x", hz=10, force=False, attrs={})
+    kill_recorder()
+    with pytest.raises(RecordingError):  # taken over: written here
+        recording.add_episode(_steps(4), _meta(0))
+
+    def full_disk(self: DeployRecording) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(DeployRecording, "close", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        recording.close()
+    # Closed, so the command line does not discard it: the episode stays on disk.
+    assert recording.closed
+    (partial,) = tmp_path.glob(".r.zarr.*.partial")
+    assert EpisodeStore.open(partial).n_episodes == 1

@@ -112,6 +112,9 @@ class BackgroundRecording:
         """Wait for the child to write everything, then move the recording into place."""
         if self.closed:
             return self.out if self.out.exists() else None
+        # Closed even if what follows fails (a full disk): a later discard() must not delete
+        # the episodes already written, which stay in the temporary store.
+        self.closed = True
         if self._taken_over is None:
             try:
                 self._conn.send(("close", None))
@@ -120,7 +123,6 @@ class BackgroundRecording:
                 self._fail(self._ended())
             if self._failure is not None or self._proc.exitcode != 0:
                 self._take_over()
-        self.closed = True
         if self._taken_over is not None:
             return self._taken_over.close()
         return self.out if self.out.exists() else None
