@@ -204,7 +204,7 @@ def test_manifest_problems_lists_every_difference(tmp_path: Path) -> None:
     assert manifest is not None and manifest["kind"] == "policy"
     assert problems == [
         "holds a 'policy', expected a 'tokenizer'",
-        "a.bin does not match its sha256 in the manifest",
+        "a.bin is corrupt or modified (its sha256 does not match the manifest)",
         "b.bin is missing",
         "README.md is not in the manifest",
     ]

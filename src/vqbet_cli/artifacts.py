@@ -238,21 +238,11 @@ def read_manifest(folder: Path, kind: str | None = None, verify: bool = True) ->
     if not path.is_file():
         raise ArtifactError(f"{folder}: no {MANIFEST} (not an artefact folder)")
     manifest = read_json(path, "corrupt manifest")
-    if kind is not None and manifest.get("kind") != kind:
-        raise ArtifactError(f"{folder}: holds a {manifest.get('kind')!r}, expected a {kind!r}")
-    if manifest.get("schema_version", 0) > MANIFEST_SCHEMA:
-        raise ArtifactError(
-            f"{folder}: made by a newer vqbet (schema {manifest['schema_version']})"
-        )
+    problems = _header_problems(manifest, kind)
     if verify:
-        for name, digest in manifest.get("files", {}).items():
-            file = folder / name
-            if not file.is_file():
-                raise ArtifactError(f"{folder}: {name} is missing")
-            if sha256_file(file) != digest:
-                raise ArtifactError(
-                    f"{file}: corrupt or modified (its sha256 does not match the manifest)"
-                )
+        problems += _file_problems(folder, manifest.get("files", {}))
+    if problems:
+        raise ArtifactError(f"{folder}: {problems[0]}")
     return manifest
 
 
@@ -275,26 +265,36 @@ def manifest_problems(folder: Path, kind: str | None = None) -> tuple[dict | Non
         return None, [f"{MANIFEST} is not valid JSON"]
     if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
         return None, [f"{MANIFEST} lists no files"]
-    problems = _header_problems(manifest, kind)
     listed: dict[str, str] = manifest["files"]
-    for name, digest in sorted(listed.items()):
-        file = folder / name
-        if not file.is_file():
-            problems.append(f"{name} is missing")
-        elif sha256_file(file) != digest:
-            problems.append(f"{name} does not match its sha256 in the manifest")
+    problems = _header_problems(manifest, kind)
+    if manifest.get("content_hash") != content_hash(listed):
+        problems.append("the manifest's content_hash is not that of the files it lists")
+    problems += _file_problems(folder, listed)
     problems += [f"{name} is not in the manifest" for name in _hashable_files(folder) - set(listed)]
     return manifest, problems
 
 
 def _header_problems(manifest: dict, kind: str | None) -> list[str]:
+    """What a manifest's own fields say against reading it as a `kind`."""
     problems = []
     if kind is not None and manifest.get("kind") != kind:
         problems.append(f"holds a {manifest.get('kind')!r}, expected a {kind!r}")
     if manifest.get("schema_version", 0) > MANIFEST_SCHEMA:
         problems.append(f"made by a newer vqbet (schema {manifest['schema_version']})")
-    if manifest.get("content_hash") != content_hash(manifest["files"]):
-        problems.append("the manifest's content_hash is not that of the files it lists")
+    return problems
+
+
+def _file_problems(folder: Path, listed: dict[str, str]) -> list[str]:
+    """Every file the manifest lists that is missing or differs from its hash."""
+    problems = []
+    for name, digest in sorted(listed.items()):
+        file = folder / name
+        if not file.is_file():
+            problems.append(f"{name} is missing")
+        elif sha256_file(file) != digest:
+            problems.append(
+                f"{name} is corrupt or modified (its sha256 does not match the manifest)"
+            )
     return problems
 
 

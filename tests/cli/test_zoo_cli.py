@@ -80,9 +80,9 @@ def test_a_corrupted_byte_fails_with_one_error_line(cli, zoo_copy: Path) -> None
     assert result.code == 4
     assert result.stderr == (
         "error: 1 problem in zoo:pusht; the first: zoo:pusht policy: weights.safetensors "
-        "does not match its sha256 in the manifest\n"
+        "is corrupt or modified (its sha256 does not match the manifest)\n"
     )
-    assert "does not match its sha256" in result.stdout  # the table says it too
+    assert "does not match the manifest" in result.stdout  # the table says it too
 
 
 def test_a_missing_file_is_named_per_folder_in_json(cli, zoo_copy: Path) -> None:

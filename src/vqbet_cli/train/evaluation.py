@@ -30,7 +30,7 @@ from vqbet_cli.evaluate.rollouts import run_episodes, summarise
 from vqbet_cli.evaluate.stats import metric_mean
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
-from vqbet_cli.train.loop import trim_log
+from vqbet_cli.train.loop import read_log, trim_log
 from vqbet_cli.train.stages import BEST
 
 EVALS_FILE = "evals.jsonl"
@@ -90,13 +90,6 @@ def eval_record(step: int, summary: dict[str, Any], metric: str) -> dict[str, An
         "seed0": summary.get("seed0"),
         "metrics": others,
     }
-
-
-def read_evals(path: Path) -> list[dict[str, Any]]:
-    """The records of an evals.jsonl, in order (none when it does not exist)."""
-    if not Path(path).exists():
-        return []
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
 def best_record(records: list[dict[str, Any]]) -> dict[str, Any] | None:
@@ -183,7 +176,7 @@ class PeriodicEvaluation:
             self.records, self.best = [], None
             return
         trim_log(self.path, step)
-        self.records = read_evals(self.path)
+        self.records = read_log(self.path)
         self.best = best_record(self.records)
         self._match_best_dir()
         # An interruption during the evaluation of the resumed step left it unrecorded.
