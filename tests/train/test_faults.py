@@ -3,7 +3,7 @@
 A SIGKILL can stop a training between any two instructions: in a log line, a checkpoint's
 write, its pruning, the final artefacts. These tests leave each of those behind, then
 resume; the SIGKILL-and-resume test does it for real with the command line in a
-subprocess (benchmarks/kill_resume.py does it at many random moments).
+subprocess (benchmarks/reliability/kill_resume.py does it at many random moments).
 """
 
 from __future__ import annotations

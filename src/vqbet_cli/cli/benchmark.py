@@ -27,7 +27,7 @@ version, and the GPU on CUDA): timings are comparable only on one machine.
 For GPT-based methods the bare forward pass of the GPT is timed too, as sampling runs it
 (the last position's features), in blocks alternating with act() (gpt_forward_ms_p50).
 
-Command-line start-up is measured by benchmarks/cli_startup.py.
+Command-line start-up is measured by benchmarks/performance/cli_startup.py.
 
 Example: vqbet benchmark --policy zoo:pusht --methods vqbet,bc,diffusion-t --threads 2 --json"""
 

@@ -33,7 +33,7 @@ from vqbet_cli.envs.kitchen import ORDERS, TASKS, KitchenEnv, task_definitions
 # position servos lag the joint step an action asks for, so a gain above 1 is needed to keep
 # pace; 3 did too, but made the arm overshoot and its commands flip sign from step to step
 # (a mean action change of 0.235 per joint per step over 200 episodes, against 0.112 now;
-# benchmarks/kitchen_expert.py), which a policy cannot tell from noise. Below 1.5 the hand
+# benchmarks/experts/kitchen_expert.py), which a policy cannot tell from noise. Below 1.5 the hand
 # is too slow for the scripts' step budgets.
 MAX_SPEED = 0.05
 ACTION_GAIN = 1.5
@@ -304,7 +304,7 @@ class KitchenExpert:
         yield from self._grasp(self._site("microhandle_site"))
         # Slowly, and turning the hand less than the door: faster or stiffer pulls slip.
         # With action noise 0.02, 7 of 20 pulls slipped at 0.04 rad per ARC_HOLD steps and
-        # none of 40 at MICROWAVE_STEP (benchmarks/kitchen_expert.py --noise 0.02).
+        # none of 40 at MICROWAVE_STEP (benchmarks/experts/kitchen_expert.py --noise 0.02).
         yield from self._arc("microwave", 1.0, -1.1, 0.7, "microwave", MICROWAVE_STEP)
 
     def _hinge_cabinet(self) -> Script:

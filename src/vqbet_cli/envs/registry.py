@@ -32,7 +32,7 @@ class EnvSpec:
     score: str = "is_success"
     # The metrics a comparison of policies shows (`vqbet ablate`), the main one first.
     headline: tuple[str, ...] = ("success_rate",)
-    # Resident memory of one more instance, in MB (measured by benchmarks/env_memory.py):
+    # Resident memory of one more instance, in MB (measured by benchmarks/performance/env_memory.py):
     # sizes `vqbet eval`'s default batch (evaluate/budget.py). None: not measured, not capped.
     memory_mb: float | None = None
 
@@ -62,7 +62,7 @@ ENVS: dict[str, EnvSpec] = {
             main_metric="final_coverage",
             score="coverage",
             headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
-            memory_mb=0.5,  # benchmarks/env_memory.py: 0.5 MB per instance
+            memory_mb=0.5,  # benchmarks/performance/env_memory.py: 0.5 MB per instance
         ),
         EnvSpec(
             name="blockpush",
@@ -78,7 +78,7 @@ ENVS: dict[str, EnvSpec] = {
             main_metric="p2",
             score="n_placed",
             headline=("p2", "p1", "mode_entropy_bits"),
-            memory_mb=0.2,  # benchmarks/env_memory.py: 0.2 MB per instance
+            memory_mb=0.2,  # benchmarks/performance/env_memory.py: 0.2 MB per instance
         ),
         EnvSpec(
             name="kitchen",
@@ -94,7 +94,7 @@ ENVS: dict[str, EnvSpec] = {
             main_metric="tasks_mean",
             score="tasks_done",
             headline=("tasks_mean", "p4", "entropy_bits"),
-            # benchmarks/env_memory.py: 58.7 to 64.6 MB per instance (--count 30, 20,
+            # benchmarks/performance/env_memory.py: 58.7 to 64.6 MB per instance (--count 30, 20,
             # 10); the highest, rounded up. Mostly each instance's own MuJoCo model
             # (54 MB, 30 of them textures, loaded even when nothing is rendered).
             memory_mb=65.0,

@@ -1,7 +1,7 @@
 """How many environments an evaluation steps side by side by default: what fits in memory.
 
 Each registered environment states what one more instance costs (`EnvSpec.memory_mb`,
-measured by benchmarks/env_memory.py). The environments of one batch get at most
+measured by benchmarks/performance/env_memory.py). The environments of one batch get at most
 ENV_BUDGET_MB, or half of the memory the machine has available when that is less, so an
 evaluation with the default batch takes about that plus the process itself (Python, torch,
 the policy and the environment's libraries; measured in docs/memory.md). Batches are made

@@ -13,7 +13,7 @@ def compile_for_inference(
 ) -> Any:
     """`module` traced on `example`, frozen, and (`optimize`, on the CPU) passed through
     TorchScript's inference optimisations (weights pre-transposed for plain matmuls: 10-18%
-    off zoo:pusht's sampling graph at batch 1, `benchmarks/inference_parts.py`). Raises
+    off zoo:pusht's sampling graph at batch 1, `benchmarks/performance/inference_parts.py`). Raises
     what tracing raises."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer chatter about constants

@@ -7,7 +7,7 @@ the growth divided by `--count` is the cost of one more instance, the figure `vq
 default batch is sized by (`EnvSpec.memory_mb`). Closing and deleting them shows how much
 comes back. Each environment runs in its own process so none inherits another's memory.
 
-Usage: python benchmarks/env_memory.py [--envs pusht,blockpush,kitchen] [--count 20]
+Usage: python benchmarks/performance/env_memory.py [--envs pusht,blockpush,kitchen] [--count 20]
        [--json results.json]
 """
 

@@ -9,7 +9,7 @@ JSON report with the memory at start and end and its slope (MB per hour, a least
 after the first minute, when imports and the first episodes have settled), the period and its
 jitter p99, every episode's stop reason, and the recording's state.
 
-Usage: python benchmarks/deploy_soak.py --duration 3600 --out runs/soak
+Usage: python benchmarks/reliability/deploy_soak.py --duration 3600 --out runs/soak
 """
 
 from __future__ import annotations

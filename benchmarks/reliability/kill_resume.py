@@ -14,7 +14,7 @@ the same records, no temporary file may be left, and the last session's summary 
 report the last logged loss. A JSON report says where each kill landed; the exit code is
 0 when everything held.
 
-    python benchmarks/kill_resume.py --kills 12 --seed 0 --out kill_resume.json
+    python benchmarks/reliability/kill_resume.py --kills 12 --seed 0 --out kill_resume.json
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ the number of distinct orders completed and their entropy (bits), and how smooth
 are: the mean change of an arm joint's action from one step to the next (actions are in
 [-1, 1]; a policy imitates a smooth expert more easily than one whose commands chatter).
 
-    python benchmarks/kitchen_expert.py [--episodes 200] [--seed 0] [--noise 0.0]
+    python benchmarks/experts/kitchen_expert.py [--episodes 200] [--seed 0] [--noise 0.0]
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """How a BlockPush policy's failed rollouts fail: for each rollout that placed one block,
 the closest the other block came to the free target, and which block was pushed first.
 
-    python benchmarks/blockpush_failures.py [--policy zoo:blockpush] [--episodes 100]
+    python benchmarks/diagnostics/blockpush_failures.py [--policy zoo:blockpush] [--episodes 100]
         [--seed 100000]
 
 Prints one JSON object: counts of rollouts by blocks placed, and per one-block failure the

@@ -1,7 +1,7 @@
 """How well a Kitchen run's action codes tell the demos' first tasks apart in each episode's
 first steps, and how well its policy reads the first task from the observation window there.
 
-    python benchmarks/kitchen_start_codes.py --run runs/kitchen --data runs/data/kitchen.zarr
+    python benchmarks/diagnostics/kitchen_start_codes.py --run runs/kitchen --data runs/data/kitchen.zarr
         [--steps 8] [--draws 5] [--checkpoint STEP]
 
 Every episode starts from the same home posture, so the policy sees one observation window at

@@ -5,7 +5,7 @@ Episode i resets the environment with seed S+i and makes the expert with
 episode counts as a success when both blocks were placed in the order the oracle chose
 (info["mode"] == oracle.mode). Prints one JSON object.
 
-    python benchmarks/blockpush_oracle.py [--episodes 1000] [--seed 0] [--noise 0.0]
+    python benchmarks/experts/blockpush_oracle.py [--episodes 1000] [--seed 0] [--noise 0.0]
 """
 
 from __future__ import annotations

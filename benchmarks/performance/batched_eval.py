@@ -7,7 +7,7 @@ in the policy and in the environments' physics, and checks that the metrics agre
 The order of the three modes rotates over `--repeats` rounds and medians are reported, so
 a load spike on a shared machine does not favour one mode.
 
-Usage: python benchmarks/batched_eval.py --policy zoo:pusht --episodes 50 --repeats 3
+Usage: python benchmarks/performance/batched_eval.py --policy zoo:pusht --episodes 50 --repeats 3
 """
 
 from __future__ import annotations

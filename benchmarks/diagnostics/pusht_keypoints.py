@@ -1,7 +1,7 @@
 """How well the environment's keypoints, computed from each recorded state, match the
 recorded `data/keypoint` of the PushT demos.
 
-    python benchmarks/pusht_keypoints.py [PATH] [--json]
+    python benchmarks/diagnostics/pusht_keypoints.py [PATH] [--json]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.envs.pusht import keypoints_from_states
 
-DEFAULT = Path(__file__).resolve().parents[2] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
+DEFAULT = Path(__file__).resolve().parents[3] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
 
 
 def main() -> None:

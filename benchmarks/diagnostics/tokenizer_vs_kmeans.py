@@ -1,7 +1,7 @@
 """A run's residual-VQ tokenizer against k-means (BeT's tokenizer) with as many clusters as
 the tokenizer has code combinations, on the same held-out action chunks.
 
-    python benchmarks/tokenizer_vs_kmeans.py RUN [--json]
+    python benchmarks/diagnostics/tokenizer_vs_kmeans.py RUN [--json]
 
 k-means is fitted on the tokenizer's training chunks and scored on its held-out episodes;
 both figures are mean absolute error per action dimension, in action units (pixels for PushT).

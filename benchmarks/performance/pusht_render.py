@@ -1,6 +1,6 @@
 """Render speed of the PushT rasterizer and its difference from the recorded demo frames.
 
-python benchmarks/pusht_render.py [PATH] [--frames 200] [--json]
+python benchmarks/performance/pusht_render.py [PATH] [--frames 200] [--json]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.envs.pusht_render import render_pusht
 
-DEFAULT = Path(__file__).resolve().parents[2] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
+DEFAULT = Path(__file__).resolve().parents[3] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
 
 
 def median_ms(size: int, states: np.ndarray) -> float:

@@ -4,7 +4,7 @@ Runs each command N times in fresh interpreter processes and prints the median a
 worst median, so the "help answers in under 1 s" target is checked on a real machine
 without putting timings in the test suite.
 
-    python benchmarks/cli_startup.py [--repeats 5] [--json]
+    python benchmarks/performance/cli_startup.py [--repeats 5] [--json]
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Which Kitchen tasks a policy completes, in which position of its episodes, and how
 near it brings the others.
 
-    python benchmarks/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20] [--seed 200000]
+    python benchmarks/diagnostics/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20] [--seed 200000]
         [--checkpoint STEP]
 
 Runs the episodes one at a time, episode seed s with the policy's sampling stream s (as

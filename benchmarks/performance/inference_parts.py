@@ -1,6 +1,6 @@
 """Where the time of one VQ-BeT `act()` goes, at batch 1 on the CPU.
 
-    python benchmarks/inference_parts.py [--policy zoo:pusht] [--threads 1] [--rounds 5]
+    python benchmarks/performance/inference_parts.py [--policy zoo:pusht] [--threads 1] [--rounds 5]
         [--dtype float64|float32] [--inductor]
 
 Times, in alternating rounds of 300 calls after a warm-up (p50 over all rounds, ms): the
