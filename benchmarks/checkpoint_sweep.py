@@ -13,8 +13,8 @@ import json
 import time
 from pathlib import Path
 
+from vqbet_cli.artifacts.loader import default_sampling, load_policy
 from vqbet_cli.evaluate.rollouts import run_episodes, summarise
-from vqbet_cli.models.policy import default_sampling, load_policy
 
 
 def main() -> None:

@@ -26,8 +26,8 @@ from vqbet_cli.ablate.adopt import adopt_runs
 from vqbet_cli.ablate.study import Study, parse_only, partial_note, prepare, run_study
 from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
 from vqbet_cli.ablate.variants import method_variants
+from vqbet_cli.artifacts.runs import load_run_config
 from vqbet_cli.errors import VqbetError
-from vqbet_cli.train.runs import load_run_config
 
 
 def main() -> None:

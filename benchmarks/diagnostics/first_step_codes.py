@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from vqbet_cli import load_policy
-from vqbet_cli.train.data import chunk_indices, load_demonstrations
+from vqbet_cli.data.demonstrations import chunk_indices, load_demonstrations
 
 
 def main() -> None:

@@ -38,11 +38,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from vqbet_cli.artifacts.policy import load_checkpoint_model, load_policy_folder
+from vqbet_cli.artifacts.tokenizer import run_tokenizer
+from vqbet_cli.data.demonstrations import chunk_indices, load_demonstrations
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.windows import window_step_indices
 from vqbet_cli.envs.kitchen import ORDERS, TASKS
-from vqbet_cli.train.data import chunk_indices, load_demonstrations
-from vqbet_cli.train.stages import load_checkpoint_model, load_policy_folder, run_tokenizer
 
 
 def first_tasks(data: str) -> np.ndarray:

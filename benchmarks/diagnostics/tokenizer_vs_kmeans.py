@@ -15,10 +15,11 @@ from pathlib import Path
 
 import torch
 
+from vqbet_cli.artifacts.runs import TOKENIZER, load_run_config
+from vqbet_cli.artifacts.tokenizer import load_tokenizer
+from vqbet_cli.data.demonstrations import load_demonstrations, split_episodes, tokenizer_chunks
 from vqbet_cli.models.rvq import kmeans
-from vqbet_cli.train.data import load_demonstrations, split_episodes
-from vqbet_cli.train.runs import TOKENIZER, load_run_config
-from vqbet_cli.train.stages import load_tokenizer, tokenizer_chunks, tokenizer_metrics
+from vqbet_cli.train.stages import tokenizer_metrics
 
 
 def main() -> None:

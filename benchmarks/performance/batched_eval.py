@@ -17,8 +17,8 @@ import json
 import statistics
 import time
 
+from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.evaluate.rollouts import Timing, run_episodes, summarise
-from vqbet_cli.models.policy import load_policy
 
 
 def main() -> None:

@@ -36,10 +36,10 @@ from typing import Any
 import torch
 import yaml
 
-from vqbet_cli.artifacts import load_tensors
-from vqbet_cli.train.checkpoint import AVERAGED_FILE, latest_checkpoint
-from vqbet_cli.train.loop import read_log
-from vqbet_cli.train.runs import LOCK_FILE
+from vqbet_cli.artifacts.checkpoint import AVERAGED_FILE, latest_checkpoint
+from vqbet_cli.artifacts.files import load_tensors
+from vqbet_cli.artifacts.logs import read_log
+from vqbet_cli.artifacts.runs import LOCK_FILE
 
 # A run small enough for a 2-core CPU in minutes, with checkpoints often enough that kills
 # land between them and in them. The tokenizer's high dead-code threshold re-seeds codes at

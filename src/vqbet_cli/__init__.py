@@ -17,7 +17,7 @@ def load_policy(
 ) -> Any:
     """Load a trained policy: a run directory or `zoo:NAME`; `dtype` "float64" or "float32"
     (inference). See docs/api.md."""
-    from vqbet_cli.models.policy import load_policy as _load
+    from vqbet_cli.artifacts.loader import load_policy as _load
 
     return _load(
         path_or_zoo_name, device=device, sampling=sampling, checkpoint=checkpoint, dtype=dtype

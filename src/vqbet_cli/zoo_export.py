@@ -11,15 +11,15 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from vqbet_cli.artifacts import (
+from vqbet_cli.artifacts.files import (
     atomic_directory,
     atomic_write_text,
     ensure_writable_target,
     read_manifest,
 )
+from vqbet_cli.artifacts.loader import SAMPLING_FILE
+from vqbet_cli.artifacts.runs import POLICY, TOKENIZER
 from vqbet_cli.errors import ArtifactError
-from vqbet_cli.models.policy import SAMPLING_FILE
-from vqbet_cli.train.runs import POLICY, TOKENIZER
 
 CARD = "card.json"
 
@@ -47,7 +47,7 @@ def export_run(
     with tempfile.TemporaryDirectory() as scratch:
         policy_dir = run / POLICY
         if checkpoint is not None:
-            from vqbet_cli.train.stages import save_checkpoint_policy
+            from vqbet_cli.artifacts.policy import save_checkpoint_policy
 
             policy_dir = Path(scratch) / POLICY
             save_checkpoint_policy(run, checkpoint, policy_dir)
@@ -101,7 +101,7 @@ def _export(
 
 
 def _sampling(run: Path) -> dict[str, Any]:
-    from vqbet_cli.models.policy import default_sampling
+    from vqbet_cli.artifacts.loader import default_sampling
 
     return vars(default_sampling(run))
 

@@ -33,7 +33,7 @@ class FolderCheck:
 
 def model_folders() -> dict[str, Path]:
     """Every folder of the zoo that looks like a model (a policy or a card), by name."""
-    from vqbet_cli.models.policy import zoo_root
+    from vqbet_cli.artifacts.zoo import zoo_root
 
     root = zoo_root()
     folders = sorted(root.iterdir()) if root.is_dir() else []
@@ -61,7 +61,7 @@ def verify_model(model: Path) -> list[FolderCheck]:
 
 def _artefact_folders(model: Path) -> list[str]:
     """The required artefact folders, then every other folder holding a manifest or weights."""
-    from vqbet_cli.artifacts import MANIFEST
+    from vqbet_cli.artifacts.files import MANIFEST
 
     found = [
         folder.relative_to(model).as_posix()
@@ -74,7 +74,7 @@ def _artefact_folders(model: Path) -> list[str]:
 
 
 def _check_artefact(model: Path, name: str) -> tuple[dict | None, FolderCheck]:
-    from vqbet_cli.artifacts import manifest_problems
+    from vqbet_cli.artifacts.files import manifest_problems
 
     folder = model / name
     if not folder.is_dir():

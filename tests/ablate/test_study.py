@@ -10,7 +10,7 @@ import pytest
 def _study(base_run: Path, methods: list[str], name: str):
     from vqbet_cli.ablate.study import Study, prepare
     from vqbet_cli.ablate.variants import method_variants
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     cfg = load_run_config(base_run)
     study = Study(
@@ -29,7 +29,7 @@ def _study(base_run: Path, methods: list[str], name: str):
 
 def test_other_methods_train_as_arms_without_a_tokenizer(base_run: Path) -> None:
     from vqbet_cli.ablate.study import run_study
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     study = _study(base_run, ["bc", "bet"], "x")
     arms = {a["variant"]: a for a in run_study(study)}
@@ -43,7 +43,7 @@ def test_other_methods_train_as_arms_without_a_tokenizer(base_run: Path) -> None
 def test_an_arm_of_another_method_keeps_only_the_bases_sampling_seed(
     base_run: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import vqbet_cli.models.policy as policy_module
+    import vqbet_cli.artifacts.loader as policy_module
     from vqbet_cli.ablate.study import run_study
 
     # The base recommends VQ-BeT-specific sampling; only its seed applies to a BC arm.

@@ -56,7 +56,7 @@ def test_methods_take_turns_block_by_block(monkeypatch: pytest.MonkeyPatch) -> N
 def test_a_policy_subject_acts_on_its_stream_and_runs_its_gpt() -> None:
     import numpy as np
 
-    from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.artifacts.loader import load_policy
 
     policy = load_policy("zoo:blockpush")
     subject = latency_subject(policy)

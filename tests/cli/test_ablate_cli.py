@@ -27,7 +27,7 @@ def test_ablate_trains_each_variant_and_writes_its_table(cli, base_run: Path) ->
     assert arms[("base", 1)]["trained_here"]
     # Masking evaluates the base arm's policy; it trains nothing.
     assert arms[("mask-dead-codes", 1)]["source"] == arms[("base", 1)]["source"]
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     assert load_run_config(folder / "arms" / "no-residual-s1").tokenizer.layers == 1
     assert load_run_config(folder / "arms" / "beta-1-s1").policy.beta == 1.0
@@ -96,7 +96,7 @@ def test_a_run_trained_elsewhere_finds_its_data_from_any_folder(
     args = ["--run", base, "--beta", "1", "--seeds", "1", "--episodes", "1", "--name", "away"]
     result = cli("ablate", *args)
     assert result.code == 0, result.stderr
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     arm = load_run_config(base / "ablations" / "away" / "arms" / "beta-1-s0")
     assert Path(arm.data).resolve() == (tmp_path / "demos.zarr").resolve()

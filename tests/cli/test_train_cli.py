@@ -192,7 +192,7 @@ def test_newest_run_is_used_and_named(
 def test_zoo_add_list_show_and_load(
     cli, tmp_path: Path, tiny, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import vqbet_cli.models.policy as policy_module
+    import vqbet_cli.artifacts.zoo as policy_module
 
     data, config = tiny
     run = tmp_path / "r"
@@ -395,7 +395,7 @@ def test_diffusion_policies_train_load_and_act_through_the_cli(
 ) -> None:
     import numpy as np
 
-    from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.artifacts.loader import load_policy
 
     data, _ = tiny
     config = tmp_path / "diffusion.yaml"

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from vqbet_cli.artifacts.zoo import zoo_root
 from vqbet_cli.cli.zoo import _headline
-from vqbet_cli.models.policy import zoo_root
 
 
 def _interval(mean: float) -> dict[str, float]:
@@ -48,7 +48,7 @@ def test_headline_without_metrics_or_a_known_env_is_a_dash() -> None:
 @pytest.fixture
 def zoo_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """zoo:pusht copied into a zoo of its own in `tmp_path`, which `zoo:` names resolve to."""
-    import vqbet_cli.models.policy as policy_module
+    import vqbet_cli.artifacts.zoo as policy_module
 
     root = tmp_path / "zoo"
     shutil.copytree(zoo_root() / "pusht", root / "pusht")
@@ -147,7 +147,7 @@ def test_zoo_add_on_a_full_disk_names_the_file_it_was_writing(
     import errno
     import os
 
-    from vqbet_cli.artifacts import write_manifest
+    from vqbet_cli.artifacts.files import write_manifest
 
     run = tmp_path / "run"
     for stage in ("tokenizer", "policy"):

@@ -32,7 +32,7 @@ def test_report_names_every_artefact_hash(tmp_path: Path) -> None:
     text = path.read_text()
     for digest in ("a" * 64, "b" * 64):
         assert digest in text
-    from vqbet_cli.artifacts import sha256_file
+    from vqbet_cli.artifacts.files import sha256_file
 
     assert sha256_file(plot) in text
     assert "![trajectories](trajectories.png)" in text

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import UsageError, VqbetError
 from vqbet_cli.evaluate import envgroup
 from vqbet_cli.evaluate.envgroup import EnvGroup
 from vqbet_cli.evaluate.rollouts import Timing, run_episodes, summarise
-from vqbet_cli.models.policy import load_policy
 
 
 @pytest.fixture(scope="module")

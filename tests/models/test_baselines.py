@@ -12,12 +12,13 @@ import torch
 
 from tests.models.graph_check import graph_and_eager_actions
 from tests.train.conftest import make_store
+from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.config import BCConfig, BeTConfig, RunConfig
+from vqbet_cli.data.demonstrations import load_demonstrations, policy_indices, step_windows
 from vqbet_cli.errors import NotAvailableError
 from vqbet_cli.models.baselines.bet import kmeans
 from vqbet_cli.models.methods import DIFFUSION_MODULE, FitData, get_method
-from vqbet_cli.models.policy import Policy, SamplingConfig, load_policy
-from vqbet_cli.train.data import load_demonstrations, policy_indices, step_windows
+from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.train.stages import fit_data
 
 BASELINES_CONFIG = """\

@@ -10,14 +10,16 @@ import pytest
 import torch
 
 from tests.train.test_stages import _train_all
+from vqbet_cli.artifacts.loader import load_policy
+from vqbet_cli.artifacts.policy import load_policy_folder
 from vqbet_cli.config import BCConfig
+from vqbet_cli.data.demonstrations import load_demonstrations
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.models.interface import WindowChunkModel
 from vqbet_cli.models.methods import get_method
-from vqbet_cli.models.policy import Policy, SamplingConfig, load_policy
+from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.tokenizer import combination_index
-from vqbet_cli.train.data import load_demonstrations
-from vqbet_cli.train.stages import fit_data, load_policy_folder
+from vqbet_cli.train.stages import fit_data
 
 
 def _codes(policy: Policy, steps: int = 40) -> np.ndarray:

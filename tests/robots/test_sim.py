@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.errors import UnknownNameError, UsageError
 from vqbet_cli.evaluate.rollouts import run_episodes
-from vqbet_cli.models.policy import load_policy
 from vqbet_cli.robots.drivers import make_robot
 from vqbet_cli.robots.loop import LoopConfig, run_deployment
 from vqbet_cli.robots.recording import DeployRecording

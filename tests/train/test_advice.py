@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vqbet_cli.data.demonstrations import Demonstrations
 from vqbet_cli.train.advice import SHARED_START_RATIO, shared_start_warning, start_spread
-from vqbet_cli.train.data import Demonstrations
 
 
 def _demos(start_noise: float, episodes: int = 8, length: int = 40) -> Demonstrations:

@@ -8,12 +8,13 @@ import pytest
 import torch
 
 from tests.train.conftest import interrupt_after_checkpoint, make_store
-from vqbet_cli.artifacts import load_tensors
+from vqbet_cli.artifacts.files import load_tensors
+from vqbet_cli.artifacts.policy import load_checkpoint_model
+from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.errors import ArtifactError
 from vqbet_cli.train.average import WeightAverage, average_decay
-from vqbet_cli.train.runs import save_run_config
-from vqbet_cli.train.stages import load_checkpoint_model, train_policy
+from vqbet_cli.train.stages import train_policy
 
 DIFFUSION = """\
 method: diffusion-c

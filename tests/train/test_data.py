@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from vqbet_cli.train.data import (
+from vqbet_cli.data.demonstrations import (
     BatchSampler,
     chunk_indices,
     episode_pool,

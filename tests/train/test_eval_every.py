@@ -13,14 +13,14 @@ import pytest
 import torch
 
 from tests.train.conftest import interrupt_after_checkpoint, make_store
-from vqbet_cli.artifacts import load_tensors, read_manifest
+from vqbet_cli.artifacts.files import load_tensors, read_manifest
+from vqbet_cli.artifacts.loader import load_policy
+from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import RunConfig
 from vqbet_cli.envs.pusht import PushTEnv
 from vqbet_cli.errors import ArtifactError, UsageError
-from vqbet_cli.models.policy import load_policy
 from vqbet_cli.train import evaluation
-from vqbet_cli.train.runs import save_run_config
 from vqbet_cli.train.stages import train_policy, train_tokenizer
 
 EPISODE_STEPS = 15  # short PushT episodes keep each evaluation well under a second

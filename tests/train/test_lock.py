@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from vqbet_cli.artifacts.runs import LOCK_FILE, discard_empty_run
 from vqbet_cli.errors import UsageError
 from vqbet_cli.train.lock import lock_holder, run_lock
-from vqbet_cli.train.runs import LOCK_FILE, discard_empty_run
 
 REPO = Path(__file__).resolve().parents[2]
 

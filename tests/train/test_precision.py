@@ -9,13 +9,13 @@ import pytest
 import torch
 
 from tests.train.conftest import make_store
-from vqbet_cli.artifacts import load_tensors
+from vqbet_cli.artifacts.files import load_tensors
+from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import TokenizerConfig
 from vqbet_cli.errors import UsageError
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.train.precision import autocast, check_precision
-from vqbet_cli.train.runs import save_run_config
 from vqbet_cli.train.stages import train_policy, train_tokenizer
 
 
@@ -84,6 +84,6 @@ def test_train_cli_takes_precision_and_refuses_a_bad_one(
     assert not (run / "policy").exists()
     good = cli(*common, "--device", "cpu", "--precision", "bf16")
     assert good.code == 0, good.stderr
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     assert load_run_config(run).train.precision == "bf16"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from vqbet_cli.train.runs import locate_data
+from vqbet_cli.artifacts.runs import locate_data
 
 
 def test_locate_data_finds_a_relative_path_above_the_run(

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from tests.train.conftest import interrupt_after_checkpoint, make_store
+from vqbet_cli.artifacts.loader import load_policy
+from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.errors import ArtifactError, DataError
-from vqbet_cli.models.policy import load_policy
-from vqbet_cli.train.runs import save_run_config
 from vqbet_cli.train.stages import train_policy, train_tokenizer
 
 
@@ -80,7 +80,7 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(
     with pytest.raises(KeyboardInterrupt):
         train_policy(run, cfg)
     train_policy(run, cfg, resume=True)
-    from vqbet_cli.artifacts import load_tensors
+    from vqbet_cli.artifacts.files import load_tensors
 
     a = load_tensors(whole / "policy" / "weights.safetensors")
     b = load_tensors(run / "policy" / "weights.safetensors")
@@ -143,8 +143,8 @@ def test_a_corrupt_weights_file_is_refused(
 def test_run_manifest_is_named_after_its_folder_even_when_copied(tmp_path: Path) -> None:
     import shutil
 
-    from vqbet_cli.artifacts import read_manifest
-    from vqbet_cli.train.runs import update_run_manifest
+    from vqbet_cli.artifacts.files import read_manifest
+    from vqbet_cli.artifacts.runs import update_run_manifest
 
     first = tmp_path / "first"
     first.mkdir()
@@ -158,7 +158,7 @@ def test_run_manifest_is_named_after_its_folder_even_when_copied(tmp_path: Path)
 def test_tokenizer_records_which_code_combinations_its_data_used(
     tmp_path: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
-    from vqbet_cli.train.stages import load_tokenizer
+    from vqbet_cli.artifacts.tokenizer import load_tokenizer
 
     run, cfg = _run(tmp_path, tiny_data, tiny_config)
     metrics = train_tokenizer(run, cfg)
@@ -171,7 +171,7 @@ def test_tokenizer_records_which_code_combinations_its_data_used(
 def test_code_usage_counted_from_the_data_matches_the_recorded_one(
     tmp_path: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
-    from vqbet_cli.train.stages import code_usage_from_data, load_tokenizer
+    from vqbet_cli.artifacts.tokenizer import code_usage_from_data, load_tokenizer
 
     run, cfg = _run(tmp_path, tiny_data, tiny_config)
     train_tokenizer(run, cfg)
@@ -182,7 +182,8 @@ def test_code_usage_counted_from_the_data_matches_the_recorded_one(
 def test_code_usage_is_recounted_from_the_same_data_only(
     tmp_path: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
-    from vqbet_cli.train.stages import ensure_code_usage, load_policy_folder
+    from vqbet_cli.artifacts.policy import load_policy_folder
+    from vqbet_cli.artifacts.tokenizer import ensure_code_usage
 
     run = _train_all(tmp_path, tiny_data, tiny_config)
     model, _ = load_policy_folder(run)

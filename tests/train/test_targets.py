@@ -7,9 +7,9 @@ import torch
 
 from tests.models.tiny import tiny_vqbet
 from tests.train.conftest import make_store
+from vqbet_cli.data.demonstrations import load_demonstrations, policy_indices, step_windows
 from vqbet_cli.models.baselines.bc import BCConfig
 from vqbet_cli.models.methods import get_method
-from vqbet_cli.train.data import load_demonstrations, policy_indices, step_windows
 from vqbet_cli.train.stages import fit_data
 from vqbet_cli.train.targets import _distinct_rows, fixed_target_tables
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vqbet_cli.ablate.variants import seeded_config
-from vqbet_cli.artifacts import read_manifest
+from vqbet_cli.artifacts.files import read_manifest
 from vqbet_cli.config import RunConfig, to_dict
 from vqbet_cli.errors import UsageError
 
@@ -68,7 +68,7 @@ def match_adopted(
     A run must hold a trained policy, match one arm's training view exactly and share the
     base's data fingerprint; otherwise UsageError says how it differs from the nearest arm.
     """
-    from vqbet_cli.train.runs import load_run_config
+    from vqbet_cli.artifacts.runs import load_run_config
 
     data = _data_fingerprint(base)
     views = [(key, cfg.method, training_view(cfg)) for key, cfg in arms]  # once, not per run

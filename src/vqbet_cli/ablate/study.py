@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from vqbet_cli.ablate.variants import BASE, Variant, seeded_config, tokenizer_key
-from vqbet_cli.artifacts import atomic_write_text, read_manifest
+from vqbet_cli.artifacts.files import atomic_write_text, read_manifest
 from vqbet_cli.config import RunConfig, to_dict
 from vqbet_cli.errors import UsageError
 
@@ -196,8 +196,8 @@ def _trained_arm(
     total: int,
 ) -> tuple[Path, bool]:
     """The run directory holding the arm's trained policy, training it where needed."""
+    from vqbet_cli.artifacts.runs import save_run_config
     from vqbet_cli.models.methods import get_method
-    from vqbet_cli.train.runs import save_run_config
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
     if not variant.trains:
@@ -252,7 +252,7 @@ def _remember_tokenizer(study: Study, cfg: RunConfig, run: Path) -> None:
 
 def _copy_tokenizer(source_run: Path, run: Path) -> None:
     """Give `run` the tokenizer `source_run` trained, recorded as the run's own."""
-    from vqbet_cli.train.runs import update_run_manifest
+    from vqbet_cli.artifacts.runs import update_run_manifest
 
     target = run / "tokenizer"
     if target.exists():
@@ -270,13 +270,14 @@ def _copy_tokenizer(source_run: Path, run: Path) -> None:
 
 
 def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> dict[str, Any]:
+    from vqbet_cli.artifacts.loader import default_sampling, load_policy
+    from vqbet_cli.artifacts.runs import load_run_config, locate_data
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
     from vqbet_cli.evaluate.stats import metric_mean
-    from vqbet_cli.models.policy import SamplingConfig, default_sampling, load_policy
+    from vqbet_cli.models.policy import SamplingConfig
     from vqbet_cli.train.evaluation import evaluation_env
-    from vqbet_cli.train.runs import load_run_config, locate_data
 
     cfg = load_run_config(source)
     env = evaluation_env(EpisodeStore.open(locate_data(cfg.data, source) or cfg.data).env)

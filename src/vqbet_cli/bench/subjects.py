@@ -39,7 +39,7 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
 def subject_policy(policy_path: str, name: str, device: str, diffusion_steps: int) -> Policy:
     """The policy measured for `name`: the trained VQ-BeT itself, or a baseline at its
     shapes."""
-    from vqbet_cli.models.policy import load_policy
+    from vqbet_cli.artifacts.loader import load_policy
 
     reference = load_policy(policy_path, device=device)
     if name == "vqbet":

@@ -74,10 +74,10 @@ def ablate(
     )
     from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
     from vqbet_cli.ablate.variants import variants_from_options
+    from vqbet_cli.artifacts.runs import load_run_config, locate_data
     from vqbet_cli.cli.runopts import resolve_run
+    from vqbet_cli.device import resolve_device
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.train.runs import load_run_config, locate_data
-    from vqbet_cli.train.stages import resolve_device
 
     if seeds < 1 or episodes < 1:
         raise UsageError("--seeds and --episodes must be >= 1")

@@ -75,7 +75,7 @@ def _fail(message: str, code: int) -> int:
 
 def _refusal(exc: OSError, argv: list[str]) -> str:
     """The place and the reason of a refused read or write, never a bare reason."""
-    from vqbet_cli.artifacts import WRITE_ERRNOS, copy_refusal
+    from vqbet_cli.artifacts.files import WRITE_ERRNOS, copy_refusal
 
     exc = copy_refusal(exc) or exc
     reason = exc.strerror or (str(exc.args[0]) if exc.args else type(exc).__name__)

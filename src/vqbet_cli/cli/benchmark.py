@@ -54,6 +54,7 @@ def benchmark(
 ) -> None:
     import torch
 
+    from vqbet_cli.artifacts.loader import load_policy
     from vqbet_cli.bench.host import host_description
     from vqbet_cli.bench.latency import interleaved_latency, latency_subject
     from vqbet_cli.bench.measure import (
@@ -68,7 +69,6 @@ def benchmark(
     from vqbet_cli.console import progress_bar
     from vqbet_cli.errors import UsageError
     from vqbet_cli.models.methods import get_method
-    from vqbet_cli.models.policy import load_policy
     from vqbet_cli.train.precision import check_precision
 
     names = [m.strip() for m in methods.split(",") if m.strip()]

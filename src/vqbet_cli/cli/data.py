@@ -193,7 +193,7 @@ def download(
     """
     from pathlib import PurePosixPath
 
-    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.artifacts.files import ensure_writable_target
     from vqbet_cli.data.download import download_dataset, get_dataset
 
     dataset = get_dataset(name)

@@ -69,7 +69,8 @@ def deploy(
     yes: bool = typer.Option(False, "--yes", help="Skip the confirmation prompt."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    from vqbet_cli.models.policy import default_sampling, load_policy, resolve_policy_path
+    from vqbet_cli.artifacts.loader import default_sampling, load_policy
+    from vqbet_cli.artifacts.zoo import resolve_policy_path
     from vqbet_cli.robots.drivers import is_simulated, make_robot
     from vqbet_cli.robots.interface import check_policy_fits
     from vqbet_cli.robots.loop import LoopConfig, run_deployment

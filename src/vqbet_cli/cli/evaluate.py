@@ -67,10 +67,11 @@ def open_policy(
 ) -> tuple[Any, str, Path]:
     """The policy to run, its environment (the one named, else the policy's own) and where
     its evaluations go."""
+    from vqbet_cli.artifacts.loader import default_sampling, load_policy
+    from vqbet_cli.artifacts.zoo import resolve_policy_path
     from vqbet_cli.cli.runopts import resolve_run
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.policy import default_sampling, load_policy, resolve_policy_path
 
     if run is not None and policy is not None:
         raise UsageError("pass --run or --policy, not both")
@@ -152,7 +153,7 @@ def evaluate(
         raise UsageError("--batch and --workers must be >= 1")
     require_at_least(0, seed=seed, sample_seed=sample_seed)
     use_threads(threads)
-    from vqbet_cli.train.stages import parse_checkpoint
+    from vqbet_cli.artifacts.policy import parse_checkpoint
 
     step = parse_checkpoint(checkpoint)
     sampling = sampling_options(
@@ -186,7 +187,7 @@ def run_evaluation(
     import numpy as np
 
     from vqbet_cli import __version__
-    from vqbet_cli.artifacts import atomic_write_text, sha256_file
+    from vqbet_cli.artifacts.files import atomic_write_text, sha256_file
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.budget import default_batch_size
     from vqbet_cli.evaluate.report import write_report

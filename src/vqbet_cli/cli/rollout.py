@@ -60,7 +60,7 @@ def rollout(
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
-    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.artifacts.files import ensure_writable_target
     from vqbet_cli.cli.evaluate import open_policy, sampling_options
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import UsageError
@@ -109,7 +109,7 @@ def rollout(
 
 def check_video_target(path: Path, force: bool) -> None:
     """Refuse an unknown video format, or an existing file without --force, before rolling out."""
-    from vqbet_cli.artifacts import ensure_writable_target
+    from vqbet_cli.artifacts.files import ensure_writable_target
     from vqbet_cli.errors import UsageError
     from vqbet_cli.evaluate.video import SUFFIXES
 
@@ -121,7 +121,7 @@ def check_video_target(path: Path, force: bool) -> None:
 def _write_store(dest: Path, force: bool, env: str, policy: str | None, results: list) -> None:
     import numpy as np
 
-    from vqbet_cli.artifacts import atomic_directory
+    from vqbet_cli.artifacts.files import atomic_directory
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
 

@@ -10,8 +10,8 @@ from vqbet_cli.cli.common import err
 
 def resolve_run(run: Path | None, must_exist: bool = True) -> Path:
     """The run named, or the newest under ./runs (saying which)."""
+    from vqbet_cli.artifacts.runs import newest_run
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.train.runs import newest_run
 
     if run is not None:
         if must_exist and not (run / "config.yaml").exists():
@@ -26,9 +26,9 @@ def build_config(
     run: Path, data: Path | None, config: Path | None, overrides: dict[str, dict[str, Any]]
 ) -> Any:
     """The run's config (or defaults), then a YAML file, then command-line overrides."""
+    from vqbet_cli.artifacts.runs import load_run_config, locate_data
     from vqbet_cli.config import RunConfig, from_dict, load_yaml, to_dict
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.train.runs import load_run_config, locate_data
 
     cfg = load_run_config(run) if (run / "config.yaml").exists() else RunConfig()
     merged = to_dict(cfg)

@@ -117,12 +117,8 @@ def run_stages(
     `threads` torch CPU threads (None: torch's default)."""
     import dataclasses
 
-    from vqbet_cli.artifacts import ensure_writable_target
-    from vqbet_cli.cli.runopts import build_config, resolve_run
-    from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.methods import get_method
-    from vqbet_cli.train.lock import run_lock
-    from vqbet_cli.train.runs import (
+    from vqbet_cli.artifacts.files import ensure_writable_target
+    from vqbet_cli.artifacts.runs import (
         POLICY,
         TOKENIZER,
         discard_empty_run,
@@ -130,6 +126,10 @@ def run_stages(
         recover_run,
         save_run_config,
     )
+    from vqbet_cli.cli.runopts import build_config, resolve_run
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.methods import get_method
+    from vqbet_cli.train.lock import run_lock
 
     use_threads(threads)
     # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
@@ -153,8 +153,8 @@ def run_stages(
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg.data)
     if stage in ("gpt", "all"):
+        from vqbet_cli.device import resolve_device
         from vqbet_cli.train.precision import check_precision
-        from vqbet_cli.train.stages import resolve_device
 
         # Refused before the tokenizer trains, not after.
         check_precision(cfg.train.precision, resolve_device(device))
@@ -182,8 +182,8 @@ def _train_stages(
     run: Path, cfg: RunConfig, device: str, resume: bool, tokenizer_stage: bool, stage: str
 ) -> None:
     """Train the chosen stages of `run` and write its summary."""
-    from vqbet_cli.artifacts import atomic_write_text
-    from vqbet_cli.train.runs import POLICY
+    from vqbet_cli.artifacts.files import atomic_write_text
+    from vqbet_cli.artifacts.runs import POLICY
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
     summary: dict[str, Any] = {"run": str(run)}

@@ -22,7 +22,7 @@ app = typer.Typer(
 
 
 def _models() -> dict[str, dict]:
-    from vqbet_cli.models.policy import zoo_root
+    from vqbet_cli.artifacts.zoo import zoo_root
 
     root = zoo_root()
     found = {}
@@ -92,7 +92,7 @@ def add(
         help="Ship the policy of this training step, or `best` (the best evaluated), not the last.",
     ),
 ) -> None:
-    from vqbet_cli.train.stages import parse_checkpoint
+    from vqbet_cli.artifacts.policy import parse_checkpoint
     from vqbet_cli.zoo_export import export_run
 
     export_run(
@@ -159,7 +159,7 @@ def verify(
             raise UnknownNameError("zoo model", key, list(models))
         models = {key: models[key]}
     if not models:
-        from vqbet_cli.models.policy import zoo_root
+        from vqbet_cli.artifacts.zoo import zoo_root
 
         raise ArtifactError(f"the zoo at {zoo_root()} holds no models")
     results = {key: verify_model(folder) for key, folder in models.items()}

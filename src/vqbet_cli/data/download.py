@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from vqbet_cli import __version__
-from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
+from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import (
     ArtifactError,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
+from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
 from vqbet_cli.data.store import EpisodeStore, iter_episodes
 from vqbet_cli.errors import DataError, UnknownNameError
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.artifacts import atomic_directory, ensure_writable_target
+from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
 from vqbet_cli.data.importers import ImportResult, Progress, _check_finite
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import DataError, NotAvailableError

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.artifacts import naming
+from vqbet_cli.artifacts.files import naming
 from vqbet_cli.errors import DataError
 
 FORMAT_NAME = "vqbet-episodes"

@@ -38,9 +38,9 @@ class Takeover:
 
 def check_takeover(takeover: Takeover, env_name: str) -> None:
     """Refuse bad settings, an expert that cannot take over, or a policy for another task."""
+    from vqbet_cli.artifacts.loader import load_policy
     from vqbet_cli.data.collect import expert_factory
     from vqbet_cli.envs.registry import make_env
-    from vqbet_cli.models.policy import load_policy
 
     if not takeover.policies:
         raise UsageError("--takeover needs at least one policy")
@@ -75,7 +75,7 @@ def _policy(path: str) -> Any:
 
         import torch
 
-        from vqbet_cli.models.policy import load_policy
+        from vqbet_cli.artifacts.loader import load_policy
 
         if mp.current_process().name != "MainProcess":
             torch.set_num_threads(1)  # one core per worker

@@ -32,7 +32,7 @@ class EnvSpec:
     score: str = "is_success"
     # The metrics a comparison of policies shows (`vqbet ablate`), the main one first.
     headline: tuple[str, ...] = ("success_rate",)
-    # Resident memory of one more instance, in MB (measured by benchmarks/performance/env_memory.py):
+    # Resident memory of one more instance, in MB (benchmarks/performance/env_memory.py):
     # sizes `vqbet eval`'s default batch (evaluate/budget.py). None: not measured, not capped.
     memory_mb: float | None = None
 

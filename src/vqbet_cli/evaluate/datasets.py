@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from vqbet_cli.data.demonstrations import role_key
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.envs.registry import get_spec, resolve_target
 from vqbet_cli.evaluate.plots import Trajectory
-from vqbet_cli.train.data import role_key
 
 # Trajectories of the data drawn in the data-vs-policy plot (evenly spread over the store).
 PLOTTED_EPISODES = 50

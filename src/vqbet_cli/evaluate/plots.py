@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.artifacts import atomic_write_bytes
+from vqbet_cli.artifacts.files import atomic_write_bytes
 from vqbet_cli.errors import NotAvailableError
 
 TRAJECTORIES_PNG = "trajectories.png"

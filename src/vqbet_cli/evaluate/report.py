@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vqbet_cli.artifacts import atomic_write_text, read_json, sha256_file
+from vqbet_cli.artifacts.files import atomic_write_text, read_json, sha256_file
 from vqbet_cli.errors import ArtifactError
 from vqbet_cli.evaluate.stats import metric_mean
 

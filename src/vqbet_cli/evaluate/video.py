@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.artifacts import default_file_mode
+from vqbet_cli.artifacts.files import default_file_mode
 from vqbet_cli.errors import NotAvailableError, UsageError
 
 SUFFIXES = (".gif", ".mp4")

@@ -14,13 +14,12 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from vqbet_cli.errors import ArtifactError, UsageError
+from vqbet_cli.errors import UsageError
 from vqbet_cli.models.compiled import compile_for_inference
 
 CHUNK_MODES = ("average", "receding")
@@ -90,7 +89,7 @@ class Policy:
         fast: bool = True,
         dtype: str = DEFAULT_INFERENCE_DTYPE,
     ) -> None:
-        from vqbet_cli.train.stages import resolve_device
+        from vqbet_cli.device import resolve_device
 
         self.dtype = inference_dtype(dtype)
         self.device = resolve_device(device)
@@ -311,91 +310,3 @@ class Policy:
 
 def _numpy_dtype(dtype: torch.dtype) -> type:
     return np.float32 if dtype == torch.float32 else np.float64
-
-
-def zoo_root() -> Path:
-    """The zoo: inside the installed package, or at the top of a source checkout."""
-    package = Path(__file__).resolve().parents[1]
-    for candidate in (package / "zoo", package.parents[1] / "zoo"):
-        if candidate.is_dir():
-            return candidate
-    return package / "zoo"
-
-
-def resolve_policy_path(name: str | Path) -> Path:
-    """A run dir, a folder holding policy/ and tokenizer/, or `zoo:NAME`."""
-    from vqbet_cli.errors import UnknownNameError
-
-    text = str(name)
-    if text.startswith("zoo:"):
-        zoo_name = text[4:]
-        root = zoo_root()
-        known = (
-            sorted(p.name for p in root.iterdir() if (p / "policy").is_dir())
-            if root.is_dir()
-            else []
-        )
-        if zoo_name not in known:
-            raise UnknownNameError("zoo model", zoo_name, known)
-        return root / zoo_name
-    path = Path(text)
-    if not path.exists():
-        raise ArtifactError(f"{path}: no such run or policy")
-    return path
-
-
-SAMPLING_FILE = "sampling.yaml"
-
-
-def default_sampling(root: Path, **overrides: Any) -> SamplingConfig:
-    """The sampling a policy folder recommends (its sampling.yaml), then explicit overrides."""
-    from vqbet_cli.config import from_dict, load_yaml
-
-    base = load_yaml(root / SAMPLING_FILE) if (root / SAMPLING_FILE).exists() else {}
-    base.update({k: v for k, v in overrides.items() if v is not None})
-    return from_dict(SamplingConfig, base)
-
-
-def load_policy(
-    path_or_zoo_name: str | Path,
-    device: str = "cpu",
-    sampling: SamplingConfig | None = None,
-    checkpoint: int | str | None = None,
-    dtype: str = DEFAULT_INFERENCE_DTYPE,
-) -> Policy:
-    """Load a trained policy (VQ-BeT with its tokenizer, or a baseline: the method its
-    artefact records), checking every file against its manifest.
-
-    Without `sampling`: the folder's recommended sampling (sampling.yaml), else the defaults.
-    `checkpoint`: the policy as saved at that training step of a run directory instead, or
-    "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
-    `dtype`: the inference dtype, "float64" (actions independent of the batch a row shares)
-    or "float32" (faster at batch 1; see INFERENCE_DTYPES).
-    """
-    inference_dtype(dtype)  # an unknown name is refused before anything is read
-    from vqbet_cli.train.runs import locate_data
-    from vqbet_cli.train.stages import (
-        ensure_code_usage,
-        load_best_model,
-        load_checkpoint_model,
-        load_policy_folder,
-        parse_checkpoint,
-    )
-
-    root = resolve_policy_path(path_or_zoo_name)
-    sampling = sampling or default_sampling(root)
-    checkpoint = parse_checkpoint(checkpoint)
-    if checkpoint == "best":
-        model, info = load_best_model(root)
-        where = f"{root}@best"
-    elif checkpoint is not None:
-        model, info = load_checkpoint_model(root, checkpoint)
-        where = f"{root}@step{checkpoint}"
-    else:
-        model, info = load_policy_folder(root)
-        where = str(root)
-    if sampling.mask_dead_codes:
-        ensure_code_usage(model, root)
-    if (data := locate_data(info.get("data"), root)) is not None:
-        info = {**info, "data": str(data)}
-    return Policy(model, {**info, "path": where}, sampling, device, dtype=dtype)

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from vqbet_cli.artifacts import ensure_writable_target, naming, replace_path
+from vqbet_cli.artifacts.files import ensure_writable_target, naming, replace_path
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import VqbetError
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vqbet_cli.train.data import Demonstrations
+from vqbet_cli.data.demonstrations import Demonstrations
 
 # Median over observation dimensions of (spread of the episodes' first observations) /
 # (spread of all observations). Franka Kitchen from the scripted expert gives 0.001, the

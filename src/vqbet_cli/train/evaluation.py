@@ -23,15 +23,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from vqbet_cli.artifacts import atomic_write_text, read_manifest
+from vqbet_cli.artifacts.files import atomic_write_text, read_manifest
+from vqbet_cli.artifacts.logs import read_log, trim_log
+from vqbet_cli.artifacts.policy import BEST
 from vqbet_cli.config import TrainConfig
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.evaluate.rollouts import run_episodes, summarise
 from vqbet_cli.evaluate.stats import metric_mean
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
-from vqbet_cli.train.loop import read_log, trim_log
-from vqbet_cli.train.stages import BEST
 
 EVALS_FILE = "evals.jsonl"
 
@@ -154,8 +154,8 @@ class PeriodicEvaluation:
         device: str,
         save_best: SaveBest,
     ) -> None:
+        from vqbet_cli.artifacts.runs import POLICY
         from vqbet_cli.envs.registry import get_spec
-        from vqbet_cli.train.runs import POLICY
 
         self.run, self.model, self.train = Path(run), model, train
         self.env = evaluation_env(env) if train.eval_every > 0 else env
@@ -224,7 +224,7 @@ class PeriodicEvaluation:
             return
         if best_step(self.best_dir) == self.best["step"]:
             return
-        from vqbet_cli.train.stages import load_checkpoint_model
+        from vqbet_cli.artifacts.policy import load_checkpoint_model
 
         try:
             model, _ = load_checkpoint_model(self.run, self.best["step"])

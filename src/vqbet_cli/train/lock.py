@@ -14,8 +14,8 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+from vqbet_cli.artifacts.runs import LOCK_FILE
 from vqbet_cli.errors import UsageError
-from vqbet_cli.train.runs import LOCK_FILE
 
 try:
     import fcntl

@@ -12,10 +12,7 @@ from typing import Protocol
 
 import torch
 
-from vqbet_cli.artifacts import atomic_write_text
-from vqbet_cli.errors import ArtifactError
-from vqbet_cli.train.average import WeightAverage
-from vqbet_cli.train.checkpoint import (
+from vqbet_cli.artifacts.checkpoint import (
     KEEP,
     latest_checkpoint,
     load_checkpoint,
@@ -23,11 +20,11 @@ from vqbet_cli.train.checkpoint import (
     remove_checkpoint,
     save_checkpoint,
 )
-from vqbet_cli.train.data import BatchSampler
+from vqbet_cli.artifacts.logs import last_logged_metrics, trim_log
+from vqbet_cli.data.demonstrations import BatchSampler
+from vqbet_cli.train.average import WeightAverage
 
 StepFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, float]]]
-# The fields of a log line the loop adds beside the step function's metrics.
-LOG_FIELDS = ("step", "lr", "samples_per_s", "elapsed_s")
 
 
 class LoopHook(Protocol):
@@ -58,55 +55,6 @@ def cosine_lr(base: float, step: int, total: int, warmup: int) -> float:
         return base * (step + 1) / warmup
     progress = (step - warmup) / max(1, total - warmup)
     return base * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
-
-
-def log_lines(log_path: Path) -> list[tuple[str, dict]]:
-    """The lines of a JSONL log with their records, in order (none when it does not exist).
-
-    A last line that does not parse is one a kill cut off as it was written: it is left
-    out. A bad line anywhere else is damage, refused."""
-    if not Path(log_path).exists():
-        return []
-    # Bytes, not text: a cut-off line may end inside a multi-byte character.
-    lines = [
-        line
-        for line in Path(log_path).read_bytes().decode("utf-8", errors="replace").splitlines()
-        if line.strip()
-    ]
-    parsed = []
-    for number, line in enumerate(lines, 1):
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            if number == len(lines):
-                break
-            raise ArtifactError(f"{log_path}: line {number} is not JSON (a damaged log)") from None
-        if not isinstance(record, dict) or not isinstance(record.get("step"), int):
-            raise ArtifactError(f"{log_path}: line {number} has no training step")
-        parsed.append((line, record))
-    return parsed
-
-
-def read_log(log_path: Path) -> list[dict]:
-    """The records of a JSONL training log, a cut-off last line left out."""
-    return [record for _, record in log_lines(log_path)]
-
-
-def trim_log(log_path: Path, step: int) -> None:
-    """Drop the lines of a JSONL log whose "step" is after `step`, and a cut-off last line."""
-    # A resumed run rewrites the steps after its checkpoint; drop their old lines.
-    if not Path(log_path).exists():
-        return
-    kept = [line for line, record in log_lines(log_path) if record["step"] <= step]
-    atomic_write_text(log_path, "".join(f"{line}\n" for line in kept))
-
-
-def last_logged_metrics(log_path: Path) -> dict[str, float]:
-    """The step function's metrics on the last line of a training log (none: empty)."""
-    records = read_log(log_path)
-    if not records:
-        return {}
-    return {k: v for k, v in records[-1].items() if k not in LOG_FIELDS}
 
 
 def train_loop(

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from vqbet_cli.artifacts import atomic_directory, atomic_write_text, ensure_writable_target
+from vqbet_cli.artifacts.files import atomic_directory, atomic_write_text, ensure_writable_target
 from vqbet_cli.errors import OutputExistsError, UsageError
 
 
@@ -58,7 +58,7 @@ def test_an_output_where_nothing_can_be_written_is_refused_first(tmp_path: Path)
 def test_atomic_writes_get_the_usual_file_mode(tmp_path) -> None:
     import os
 
-    from vqbet_cli.artifacts import atomic_write_text, default_file_mode
+    from vqbet_cli.artifacts.files import atomic_write_text, default_file_mode
 
     path = tmp_path / "x.json"
     atomic_write_text(path, "{}")
@@ -75,7 +75,7 @@ def _no_space(*_: object) -> None:
 def test_naming_adds_the_place_and_keeps_the_errno(tmp_path: Path) -> None:
     import errno
 
-    from vqbet_cli.artifacts import naming
+    from vqbet_cli.artifacts.files import naming
 
     with pytest.raises(OSError) as caught, naming(tmp_path / "out.json"):
         _no_space()
@@ -98,7 +98,7 @@ def test_a_full_disk_names_the_file_being_written(
     import errno
     import os
 
-    import vqbet_cli.artifacts as artifacts
+    import vqbet_cli.artifacts.files as artifacts
 
     if not Path("/dev/full").exists():
         pytest.skip("no /dev/full on this system")
@@ -119,7 +119,7 @@ def test_a_full_disk_names_the_file_being_written(
 def test_every_atomic_writer_names_its_file_when_fsync_fails(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, write: str
 ) -> None:
-    import vqbet_cli.artifacts as artifacts
+    import vqbet_cli.artifacts.files as artifacts
 
     (tmp_path / "weights.bin").write_bytes(b"w")
     monkeypatch.setattr(artifacts.os, "fsync", _no_space)
@@ -157,7 +157,7 @@ def test_a_directory_write_names_the_output_not_its_temporary(tmp_path: Path) ->
 def test_a_refused_rename_names_the_target(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import errno
 
-    import vqbet_cli.artifacts as artifacts
+    import vqbet_cli.artifacts.files as artifacts
 
     new = tmp_path / ".store.zarr.abc.partial"
     new.mkdir()
@@ -174,7 +174,7 @@ def test_a_refused_rename_names_the_target(tmp_path: Path, monkeypatch: pytest.M
 def test_a_refused_read_of_tensors_is_the_systems_not_a_corrupt_file(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from vqbet_cli.artifacts import load_tensors
+    from vqbet_cli.artifacts.files import load_tensors
 
     path = tmp_path / "w.safetensors"
     path.write_bytes(b"x")
@@ -190,7 +190,7 @@ def test_a_refused_read_of_tensors_is_the_systems_not_a_corrupt_file(
 
 # ----- manifest_problems ------------------------------------------------------------------
 def test_manifest_problems_lists_every_difference(tmp_path: Path) -> None:
-    from vqbet_cli.artifacts import manifest_problems, write_manifest
+    from vqbet_cli.artifacts.files import manifest_problems, write_manifest
 
     for name in ("a.bin", "b.bin", "c.bin"):
         (tmp_path / name).write_bytes(name.encode())
@@ -211,7 +211,7 @@ def test_manifest_problems_lists_every_difference(tmp_path: Path) -> None:
 
 
 def test_manifest_problems_of_a_folder_without_a_readable_manifest(tmp_path: Path) -> None:
-    from vqbet_cli.artifacts import manifest_problems
+    from vqbet_cli.artifacts.files import manifest_problems
 
     assert manifest_problems(tmp_path) == (None, ["no manifest.json"])
     (tmp_path / "manifest.json").write_text("{not json")
@@ -221,7 +221,7 @@ def test_manifest_problems_of_a_folder_without_a_readable_manifest(tmp_path: Pat
 def test_manifest_problems_sees_a_manifest_edited_to_fit_a_changed_file(tmp_path: Path) -> None:
     import json
 
-    from vqbet_cli.artifacts import manifest_problems, sha256_file, write_manifest
+    from vqbet_cli.artifacts.files import manifest_problems, sha256_file, write_manifest
 
     (tmp_path / "a.bin").write_bytes(b"a")
     write_manifest(tmp_path, "policy")

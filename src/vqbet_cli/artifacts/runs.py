@@ -8,7 +8,7 @@ import shutil
 import time
 from pathlib import Path
 
-from vqbet_cli.artifacts import atomic_write_text, read_manifest, write_manifest
+from vqbet_cli.artifacts.files import atomic_write_text, read_manifest, write_manifest
 from vqbet_cli.config import RunConfig, dump_yaml, from_dict, load_yaml, to_dict
 from vqbet_cli.errors import ArtifactError, UsageError
 

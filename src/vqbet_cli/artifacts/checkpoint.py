@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from vqbet_cli.artifacts import atomic_directory, load_tensors, save_tensors
+from vqbet_cli.artifacts.files import atomic_directory, load_tensors, save_tensors
 from vqbet_cli.errors import ArtifactError
 
 KEEP = 2
@@ -115,7 +115,7 @@ def recover_checkpoints(folder: Path) -> None:
     writer): a checkpoint whose replacement was cut off between its two renames comes back
     from its backup; temporary and half-pruned folders go, as does a `step_*` folder
     missing files (pruned midway by a version that deleted in place)."""
-    from vqbet_cli.train.runs import recover_interrupted_writes
+    from vqbet_cli.artifacts.runs import recover_interrupted_writes
 
     folder = Path(folder)
     if not folder.is_dir():

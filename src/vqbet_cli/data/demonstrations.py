@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vqbet_cli.config import RunConfig
 from vqbet_cli.data.store import EpisodeStore, episode_starts
 from vqbet_cli.data.windows import window_step_indices
 from vqbet_cli.errors import DataError
@@ -158,3 +159,16 @@ class BatchSampler:
         self.generator.set_state(state["generator"])
         self._order = state["order"].clone()
         self._pos = int(state["pos"])
+
+
+# ----- stage 1: the tokenizer ---------------------------------------------------------------
+def tokenizer_chunks(demos: Demonstrations, episodes: np.ndarray, chunk: int) -> np.ndarray:
+    idx = chunk_indices(demos.episode_ends, step_windows(demos.episode_ends, episodes), chunk)
+    return demos.actions[idx]  # (N, n, A)
+
+
+def tokenizer_split(demos: Demonstrations, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The episodes a run's tokenizer trains on and those it holds out, from its pool."""
+    pool = episode_pool(demos.n_episodes, cfg.data_fraction, cfg.train.seed)
+    tcfg = cfg.tokenizer
+    return split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
