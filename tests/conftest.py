@@ -132,7 +132,7 @@ def _blockpush_tiny() -> str:
 def base_run(cli, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A tiny VQ-BeT run on 6 BlockPush demos, trained in `tmp_path`: the base of ablation
     and comparison tests."""
-    from vqbet_cli.data.collect import collect_episodes
+    from vqbet_cli.collect.episodes import collect_episodes
 
     monkeypatch.chdir(tmp_path)
     collect_episodes("blockpush", tmp_path / "demos.zarr", 6, seed=0)

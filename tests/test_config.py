@@ -19,12 +19,12 @@ def _load(data: dict) -> RunConfig:
 @pytest.mark.parametrize(
     ("data", "message"),
     [
-        ({"policy": {"n_layer": "two"}}, "PolicyConfig.n_layer must be an integer, not 'two'"),
-        ({"policy": {"n_layer": 2.5}}, "PolicyConfig.n_layer must be an integer"),
+        ({"policy": {"n_layer": "two"}}, "VQBeTConfig.n_layer must be an integer, not 'two'"),
+        ({"policy": {"n_layer": 2.5}}, "VQBeTConfig.n_layer must be an integer"),
         ({"train": {"lr": "fast"}}, "TrainConfig.lr must be a number, not 'fast'"),
-        ({"policy": {"offset": 1}}, "PolicyConfig.offset must be true or false"),
+        ({"policy": {"offset": 1}}, "VQBeTConfig.offset must be true or false"),
         ({"train": {"steps": True}}, "TrainConfig.steps must be an integer"),
-        ({"policy": {"offset_codes": 3}}, "PolicyConfig.offset_codes must be a string"),
+        ({"policy": {"offset_codes": 3}}, "VQBeTConfig.offset_codes must be a string"),
         ({"policy": 5}, "RunConfig.policy must be a mapping"),
     ],
 )
@@ -36,9 +36,9 @@ def test_a_value_of_the_wrong_type_names_its_field(data: dict, message: str) -> 
 @pytest.mark.parametrize(
     ("data", "message"),
     [
-        ({"policy": {"dropout": 1.5}}, r"PolicyConfig.dropout must be in \[0, 1\)"),
-        ({"policy": {"beta": -1.0}}, "PolicyConfig.beta must be a finite number >= 0"),
-        ({"policy": {"offset_weight": float("inf")}}, "PolicyConfig.offset_weight"),
+        ({"policy": {"dropout": 1.5}}, r"VQBeTConfig.dropout must be in \[0, 1\)"),
+        ({"policy": {"beta": -1.0}}, "VQBeTConfig.beta must be a finite number >= 0"),
+        ({"policy": {"offset_weight": float("inf")}}, "VQBeTConfig.offset_weight"),
         ({"train": {"lr": 0.0}}, "TrainConfig.lr must be a finite number > 0"),
         ({"train": {"lr": float("nan")}}, "TrainConfig.lr"),
         ({"train": {"grad_clip": -1.0}}, "TrainConfig.grad_clip"),

@@ -1,6 +1,7 @@
 """Whether a VQ-BeT policy's codes at an episode's first step are ones the demos used there.
 
-    python benchmarks/diagnostics/first_step_codes.py --policy runs/kitchen --data runs/data/kitchen-n002.zarr
+    python benchmarks/diagnostics/first_step_codes.py --policy runs/kitchen \
+        --data runs/data/kitchen-n002.zarr
         [--samples 20] [--seed 0] [--checkpoint STEP]
 
 Meant for tasks whose episodes start from the same state (Kitchen's home posture), where the

@@ -1,7 +1,8 @@
 """How well a Kitchen run's action codes tell the demos' first tasks apart in each episode's
 first steps, and how well its policy reads the first task from the observation window there.
 
-    python benchmarks/diagnostics/kitchen_start_codes.py --run runs/kitchen --data runs/data/kitchen.zarr
+    python benchmarks/diagnostics/kitchen_start_codes.py --run runs/kitchen \
+        --data runs/data/kitchen.zarr
         [--steps 8] [--draws 5] [--checkpoint STEP]
 
 Every episode starts from the same home posture, so the policy sees one observation window at
@@ -43,7 +44,7 @@ from vqbet_cli.artifacts.tokenizer import run_tokenizer
 from vqbet_cli.data.demonstrations import chunk_indices, load_demonstrations
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.windows import window_step_indices
-from vqbet_cli.envs.kitchen import ORDERS, TASKS
+from vqbet_cli.envs.kitchen.env import ORDERS, TASKS
 
 
 def first_tasks(data: str) -> np.ndarray:

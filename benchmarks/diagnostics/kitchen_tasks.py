@@ -1,7 +1,8 @@
 """Which Kitchen tasks a policy completes, in which position of its episodes, and how
 near it brings the others.
 
-    python benchmarks/diagnostics/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20] [--seed 200000]
+    python benchmarks/diagnostics/kitchen_tasks.py [--policy runs/kitchen] [--episodes 20]
+        [--seed 200000]
         [--checkpoint STEP]
 
 Runs the episodes one at a time, episode seed s with the policy's sampling stream s (as
@@ -22,10 +23,10 @@ import json
 import numpy as np
 
 from vqbet_cli import load_policy
-from vqbet_cli.envs.kitchen import N_TASKS, TASKS
-from vqbet_cli.envs.kitchen_expert import task_distance
+from vqbet_cli.envs.kitchen.env import N_TASKS, TASKS
+from vqbet_cli.envs.kitchen.expert import task_distance
+from vqbet_cli.envs.kitchen.metrics import kitchen_metrics
 from vqbet_cli.envs.registry import make_env
-from vqbet_cli.evaluate.metrics import kitchen_metrics
 from vqbet_cli.evaluate.rollouts import Episode
 
 # Moved this share of the way to the goal: the policy took the task on.

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.envs.pusht import keypoints_from_states
+from vqbet_cli.envs.pusht.env import keypoints_from_states
 
 DEFAULT = Path(__file__).resolve().parents[3] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
 

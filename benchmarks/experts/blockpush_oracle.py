@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from vqbet_cli.envs.blockpush import N_MODES, BlockPushEnv, mode_name
-from vqbet_cli.envs.blockpush_oracle import make_expert
+from vqbet_cli.envs.blockpush.env import N_MODES, BlockPushEnv, mode_name
+from vqbet_cli.envs.blockpush.expert import make_expert
 
 
 def run_episode(env: BlockPushEnv, seed: int, noise: float) -> dict[str, int | bool]:

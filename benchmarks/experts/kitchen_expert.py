@@ -21,9 +21,9 @@ from collections import Counter
 
 import numpy as np
 
-from vqbet_cli.envs.kitchen import TASKS, KitchenEnv
-from vqbet_cli.envs.kitchen_expert import make_expert
-from vqbet_cli.evaluate.metrics import entropy_bits
+from vqbet_cli.envs.kitchen.env import TASKS, KitchenEnv
+from vqbet_cli.envs.kitchen.expert import make_expert
+from vqbet_cli.stats import entropy_bits
 
 
 def run_episode(env: KitchenEnv, seed: int, noise: float) -> dict[str, object]:

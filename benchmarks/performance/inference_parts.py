@@ -29,9 +29,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from vqbet_cli import load_policy
-from vqbet_cli.bench.measure import time_calls
 from vqbet_cli.models.compiled import compile_for_inference
 from vqbet_cli.models.gpt import GPT, LastFeatures
+from vqbet_cli.timing.measure import time_calls
 
 
 def matrix_products(gpt: GPT, tokens: int, dtype: torch.dtype) -> Callable[[], None]:

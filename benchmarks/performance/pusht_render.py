@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.envs.pusht_render import render_pusht
+from vqbet_cli.envs.pusht.render import render_pusht
 
 DEFAULT = Path(__file__).resolve().parents[3] / "shared/data/pusht/pusht_cchi_v7_replay.zarr"
 

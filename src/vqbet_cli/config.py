@@ -66,7 +66,7 @@ class TokenizerConfig:
 
 
 @dataclass
-class PolicyConfig:
+class VQBeTConfig:
     """GPT policy over an observation window, with code and offset heads (stage 2)."""
 
     obs_window: int = 5  # h
@@ -212,7 +212,7 @@ class RunConfig:
 
     data: str = ""
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    policy: VQBeTConfig = field(default_factory=VQBeTConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     method: str = "vqbet"
     bc: BCConfig = field(default_factory=BCConfig)

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from vqbet_cli.ablate.summary import TABLE_MD, aggregate, table_rows, write_outputs
-from vqbet_cli.evaluate.stats import proportion_interval
+from vqbet_cli.stats import proportion_interval
 
 
 def _arm(variant: str, seed: int, successes: int, entropy: float) -> dict[str, Any]:

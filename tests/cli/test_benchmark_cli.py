@@ -8,7 +8,7 @@ import pytest
 
 
 def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -> None:
-    from vqbet_cli.bench import measure
+    from vqbet_cli.timing import measure
 
     # Fewer calls keep the test short; the training child runs its usual few steps.
     monkeypatch.setattr(measure, "LATENCY_CALLS", 30)
@@ -64,7 +64,7 @@ def test_benchmark_refuses_an_unknown_training_precision(cli) -> None:
 
 
 def test_training_speed_in_bf16_is_measured() -> None:
-    from vqbet_cli.bench.measure import training_speed
+    from vqbet_cli.timing.measure import training_speed
 
     row = training_speed("zoo:blockpush", "vqbet", "cpu", 1, 10, "bf16")
     assert row["train_samples_per_s"] > 0 and row["train_peak_mb"] >= 0
@@ -73,7 +73,7 @@ def test_training_speed_in_bf16_is_measured() -> None:
 def test_benchmark_times_every_method_in_the_inference_dtype_asked_for(
     cli, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from vqbet_cli.bench import latency, measure
+    from vqbet_cli.timing import latency, measure
 
     monkeypatch.setattr(measure, "LATENCY_CALLS", 10)
     monkeypatch.setattr(measure, "WARMUP", 2)

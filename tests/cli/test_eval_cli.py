@@ -19,7 +19,7 @@ def _eval_folders(root: Path) -> list[Path]:
 
 
 def test_eval_writes_report_plots_and_outcomes(cli, in_tmp: Path) -> None:
-    from vqbet_cli.data.collect import collect_episodes
+    from vqbet_cli.collect.episodes import collect_episodes
 
     collect_episodes("blockpush", in_tmp / "demos.zarr", 8, seed=0)
     result = cli(

@@ -17,15 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vqbet_cli.data import download
-from vqbet_cli.data.download import (
-    DATASETS,
-    RemoteDataset,
-    download_dataset,
-    download_file,
-    get_dataset,
-)
+from vqbet_cli.data.download import download_dataset, download_file
+from vqbet_cli.data.sources import RemoteDataset
 from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.envs.registry import dataset_source
 from vqbet_cli.errors import ArtifactError, NetworkError, OutputExistsError, UnknownNameError
 
 MEMBER = "pusht/pusht_cchi_v7_replay.zarr"
@@ -178,8 +173,7 @@ def _leftovers(out: Path) -> list[str]:
 
 # ----- the registry -------------------------------------------------------------------------
 def test_pusht_registry_entry() -> None:
-    entry = get_dataset("pusht")
-    assert entry is DATASETS["pusht"]
+    entry = dataset_source("pusht")
     assert entry.url == "https://diffusion-policy.cs.columbia.edu/data/training/pusht.zip"
     assert entry.member == MEMBER
     assert entry.licence == "MIT (Columbia AI & Robotics Lab)"
@@ -190,16 +184,14 @@ def test_pusht_registry_entry() -> None:
 
 def test_unknown_dataset_name() -> None:
     with pytest.raises(UnknownNameError, match=r"unknown dataset 'nope' \(known: .*pusht"):
-        get_dataset("nope")
-    with pytest.raises(UnknownNameError):
-        download_dataset("nope", Path("/nonexistent"))
+        dataset_source("nope")
 
 
 # ----- download_dataset ---------------------------------------------------------------------
 def test_full_download(tmp_path: Path, server: Server, archive: Archive) -> None:
     calls: list[tuple[int, int | None]] = []
     result = download_dataset(
-        "pusht",
+        dataset_source("pusht"),
         tmp_path / "out",
         url=server.url,
         sha256=archive.sha256,
@@ -221,13 +213,13 @@ def test_full_download(tmp_path: Path, server: Server, archive: Archive) -> None
 
 
 def test_download_without_pinned_hash(tmp_path: Path, server: Server, archive: Archive) -> None:
-    result = download_dataset("pusht", tmp_path, url=server.url)
+    result = download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert result.archive_sha256 == archive.sha256
 
 
 def test_wrong_sha256(tmp_path: Path, server: Server) -> None:
     with pytest.raises(ArtifactError, match=r"expected 0{64}, got [0-9a-f]{64}"):
-        download_dataset("pusht", tmp_path, url=server.url, sha256="0" * 64)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url, sha256="0" * 64)
     assert not (tmp_path / STORE_NAME).exists()
     assert list((tmp_path / ".downloads").glob("*")) == []
 
@@ -236,12 +228,14 @@ def test_interrupted_download_resumes(tmp_path: Path, server: Server, archive: A
     cut = 70_000
     server.state.drop_after = cut
     with pytest.raises(NetworkError, match=r"failed: connection closed after 70000 of"):
-        download_dataset("pusht", tmp_path, url=server.url, sha256=archive.sha256)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url, sha256=archive.sha256)
     part = tmp_path / ".downloads" / "pusht.zip.part"
     assert part.stat().st_size == cut
     assert not (tmp_path / STORE_NAME).exists()
 
-    result = download_dataset("pusht", tmp_path, url=server.url, sha256=archive.sha256)
+    result = download_dataset(
+        dataset_source("pusht"), tmp_path, url=server.url, sha256=archive.sha256
+    )
     assert server.state.ranges == [None, f"bytes={cut}-"]
     assert result.resumed is True
     assert result.bytes_downloaded == len(archive.data) - cut
@@ -266,7 +260,9 @@ def test_server_without_range_restarts(tmp_path: Path, server: Server, archive: 
     part = tmp_path / ".downloads" / "pusht.zip.part"
     part.parent.mkdir()
     part.write_bytes(b"stale bytes of some other file")
-    result = download_dataset("pusht", tmp_path, url=server.url, sha256=archive.sha256)
+    result = download_dataset(
+        dataset_source("pusht"), tmp_path, url=server.url, sha256=archive.sha256
+    )
     assert server.state.ranges == ["bytes=30-"]
     assert result.resumed is False
     assert result.bytes_downloaded == len(archive.data)
@@ -285,7 +281,7 @@ def test_existing_output_without_force(tmp_path: Path, server: Server) -> None:
     existing.mkdir()
     (existing / "keep.txt").write_text("mine")
     with pytest.raises(OutputExistsError, match="--force"):
-        download_dataset("pusht", tmp_path, url=server.url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert (existing / "keep.txt").read_text() == "mine"
     assert sorted(p.name for p in existing.iterdir()) == ["keep.txt"]
     assert server.state.ranges == []  # refused before downloading anything
@@ -295,7 +291,7 @@ def test_existing_output_with_force(tmp_path: Path, server: Server, archive: Arc
     existing = tmp_path / STORE_NAME
     existing.mkdir()
     (existing / "keep.txt").write_text("old")
-    result = download_dataset("pusht", tmp_path, url=server.url, force=True)
+    result = download_dataset(dataset_source("pusht"), tmp_path, url=server.url, force=True)
     assert not (existing / "keep.txt").exists()
     assert EpisodeStore.open(result.path).fingerprint() == archive.fingerprint
     assert _leftovers(tmp_path) == [STORE_NAME]
@@ -306,18 +302,20 @@ def test_failed_forced_download_keeps_existing(tmp_path: Path, server: Server) -
     existing.mkdir()
     (existing / "keep.txt").write_text("old")
     with pytest.raises(ArtifactError):
-        download_dataset("pusht", tmp_path, url=server.url, sha256="f" * 64, force=True)
+        download_dataset(
+            dataset_source("pusht"), tmp_path, url=server.url, sha256="f" * 64, force=True
+        )
     assert (existing / "keep.txt").read_text() == "old"
 
 
 def test_unreachable_url(tmp_path: Path) -> None:
     url = f"http://127.0.0.1:{_closed_port()}/pusht.zip"
     with pytest.raises(NetworkError, match=rf"download of {re.escape(url)} failed: connection"):
-        download_dataset("pusht", tmp_path, url=url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=url)
     assert not (tmp_path / STORE_NAME).exists()
     # An output folder the failed download would have created is not left behind empty.
     with pytest.raises(NetworkError):
-        download_dataset("pusht", tmp_path / "new" / "data", url=url)
+        download_dataset(dataset_source("pusht"), tmp_path / "new" / "data", url=url)
     assert not (tmp_path / "new").exists()
 
 
@@ -337,7 +335,7 @@ def test_unsafe_member_rejected(tmp_path: Path, server: Server, source_store: Pa
     server.state.payload = _zip_dir(source_store, MEMBER, {f"{MEMBER}/../../../evil": b"boom"})
     out = tmp_path / "out"
     with pytest.raises(ArtifactError, match=r"unsafe member path .*\.\./evil"):
-        download_dataset("pusht", out, url=server.url)
+        download_dataset(dataset_source("pusht"), out, url=server.url)
     assert _leftovers(out) == []
     assert not list(tmp_path.rglob("evil"))
 
@@ -345,21 +343,21 @@ def test_unsafe_member_rejected(tmp_path: Path, server: Server, source_store: Pa
 def test_absolute_member_rejected(tmp_path: Path, server: Server, source_store: Path) -> None:
     server.state.payload = _zip_dir(source_store, MEMBER, {"/tmp/evil": b"boom"})
     with pytest.raises(ArtifactError, match="unsafe member path"):
-        download_dataset("pusht", tmp_path, url=server.url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert _leftovers(tmp_path) == []
 
 
 def test_missing_member(tmp_path: Path, server: Server, source_store: Path) -> None:
     server.state.payload = _zip_dir(source_store, "other/store.zarr")
     with pytest.raises(ArtifactError, match=rf"no '{re.escape(MEMBER)}' in the archive"):
-        download_dataset("pusht", tmp_path, url=server.url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert _leftovers(tmp_path) == []
 
 
 def test_not_a_zip(tmp_path: Path, server: Server) -> None:
     server.state.payload = b"<html>not a zip</html>"
     with pytest.raises(ArtifactError, match="not a readable zip"):
-        download_dataset("pusht", tmp_path, url=server.url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert _leftovers(tmp_path) == []
 
 
@@ -369,13 +367,13 @@ def test_member_not_a_store(tmp_path: Path, server: Server) -> None:
         zf.writestr(f"{MEMBER}/junk.txt", "hello")
     server.state.payload = buffer.getvalue()
     with pytest.raises(ArtifactError, match="not a valid episode store"):
-        download_dataset("pusht", tmp_path, url=server.url)
+        download_dataset(dataset_source("pusht"), tmp_path, url=server.url)
     assert _leftovers(tmp_path) == []
 
 
 # ----- the pinned content fingerprint -------------------------------------------------------
-def _register(monkeypatch: pytest.MonkeyPatch, url: str, fingerprint: str) -> None:
-    entry = RemoteDataset(
+def _entry(url: str, fingerprint: str) -> RemoteDataset:
+    return RemoteDataset(
         name="tiny",
         url=url,
         archive_sha256=None,
@@ -384,27 +382,25 @@ def _register(monkeypatch: pytest.MonkeyPatch, url: str, fingerprint: str) -> No
         licence="test",
         description="a test store",
     )
-    monkeypatch.setitem(download.DATASETS, "tiny", entry)
 
 
 def test_pinned_fingerprint_checked(
     tmp_path: Path, server: Server, archive: Archive, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    _register(monkeypatch, server.url, archive.fingerprint)
-    result = download_dataset("tiny", tmp_path)
+    result = download_dataset(_entry(server.url, archive.fingerprint), tmp_path)
     assert result.content_fingerprint == archive.fingerprint
 
-    _register(monkeypatch, server.url, "0" * 64)
     with pytest.raises(ArtifactError, match="content fingerprint mismatch"):
-        download_dataset("tiny", tmp_path / "again")
+        download_dataset(_entry(server.url, "0" * 64), tmp_path / "again")
     assert _leftovers(tmp_path / "again") == []
 
 
 def test_custom_url_skips_fingerprint(
     tmp_path: Path, server: Server, archive: Archive, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    _register(monkeypatch, "http://127.0.0.1:1/never-used.zip", "0" * 64)
-    result = download_dataset("tiny", tmp_path, url=server.url)
+    result = download_dataset(
+        _entry("http://127.0.0.1:1/never-used.zip", "0" * 64), tmp_path, url=server.url
+    )
     assert result.content_fingerprint == archive.fingerprint
 
 

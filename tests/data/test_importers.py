@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import synthetic_pusht_arrays, write_dp_store
-from vqbet_cli.data.importers import get_importer, import_diffusion_policy, import_npz
+from vqbet_cli.data.importers import import_diffusion_policy, import_npz
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.validate import validate_store
+from vqbet_cli.envs.registry import get_importer
 from vqbet_cli.errors import DataError, OutputExistsError, UnknownNameError
 
 

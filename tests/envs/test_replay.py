@@ -56,7 +56,7 @@ def test_unknown_environment(pusht_subset: Path) -> None:
 
 
 def test_env_without_a_replay_check_says_it_is_not_available(tmp_path: Path, cli) -> None:
-    from vqbet_cli.data.collect import collect_episodes
+    from vqbet_cli.collect.episodes import collect_episodes
 
     collect_episodes("blockpush", tmp_path / "bp.zarr", 1)
     result = cli("data", "replay", str(tmp_path / "bp.zarr"), "--env", "blockpush")

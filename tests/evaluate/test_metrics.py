@@ -2,8 +2,10 @@ import math
 
 import pytest
 
-from vqbet_cli.evaluate.metrics import blockpush_metrics, entropy_bits, pusht_metrics
+from vqbet_cli.envs.blockpush.metrics import blockpush_metrics
+from vqbet_cli.envs.pusht.metrics import pusht_metrics
 from vqbet_cli.evaluate.rollouts import Episode
+from vqbet_cli.stats import entropy_bits
 
 
 def _episode(**info: object) -> Episode:
@@ -51,7 +53,7 @@ def test_pusht_metrics_use_last_and_peak_coverage() -> None:
 
 
 def test_kitchen_metrics_count_tasks_per_episode() -> None:
-    from vqbet_cli.evaluate.metrics import kitchen_metrics
+    from vqbet_cli.envs.kitchen.metrics import kitchen_metrics
 
     episodes = [_episode(tasks_done=d) for d in (4, 4, 3, 1, 0)]
     m = kitchen_metrics(episodes)
@@ -60,8 +62,8 @@ def test_kitchen_metrics_count_tasks_per_episode() -> None:
 
 
 def test_kitchen_metrics_count_each_task_and_which_came_first() -> None:
-    from vqbet_cli.envs.kitchen import TASKS
-    from vqbet_cli.evaluate.metrics import kitchen_metrics
+    from vqbet_cli.envs.kitchen.env import TASKS
+    from vqbet_cli.envs.kitchen.metrics import kitchen_metrics
 
     # Task indices in the order done; the last episode did nothing.
     episodes = [

@@ -7,14 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from vqbet_cli.evaluate.outcomes import (
-    blockpush_data_outcome,
-    blockpush_outcome,
-    outcome_summary,
-    pusht_data_outcome,
-    pusht_outcome,
-    turn_label,
-)
+from vqbet_cli.envs.blockpush.metrics import blockpush_data_outcome, blockpush_outcome
+from vqbet_cli.envs.pusht.metrics import pusht_data_outcome, pusht_outcome, turn_label
+from vqbet_cli.evaluate.outcomes import outcome_summary
 
 
 def test_turn_label() -> None:
@@ -38,7 +33,7 @@ def test_pusht_data_outcome_unwraps_the_angle() -> None:
 
 
 def test_pusht_env_reports_its_net_rotation() -> None:
-    from vqbet_cli.envs.pusht import PushTEnv
+    from vqbet_cli.envs.pusht.env import PushTEnv
 
     env = PushTEnv()
     _, info = env.reset(seed=3)
@@ -50,7 +45,7 @@ def test_pusht_env_reports_its_net_rotation() -> None:
 
 
 def test_blockpush_labels_agree_between_rollouts_and_data() -> None:
-    from vqbet_cli.envs.blockpush import mode_name
+    from vqbet_cli.envs.blockpush.env import mode_name
 
     assert blockpush_outcome({"n_placed": 1, "mode": 2}) is None
     assert blockpush_outcome({"n_placed": 2, "mode": 2}) == mode_name(2)
@@ -72,8 +67,8 @@ def test_outcome_summary_entropy_of_known_distributions() -> None:
 
 
 def test_kitchen_labels_agree_between_rollouts_and_data() -> None:
-    from vqbet_cli.envs.kitchen import order_mode
-    from vqbet_cli.evaluate.outcomes import kitchen_data_outcome, kitchen_outcome
+    from vqbet_cli.envs.kitchen.env import order_mode
+    from vqbet_cli.envs.kitchen.metrics import kitchen_data_outcome, kitchen_outcome
 
     order = ["kettle", "microwave", "top burner", "light switch"]
     mode = order_mode(order)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from vqbet_cli.envs.pusht.scene import pusht_pose_from_keypoints
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import NotAvailableError
 from vqbet_cli.evaluate.plots import (
@@ -20,7 +21,6 @@ from vqbet_cli.evaluate.plots import (
     Trajectory,
     fold_rare_outcomes,
     label_colors,
-    pusht_pose_from_keypoints,
     write_eval_plots,
 )
 
@@ -193,7 +193,7 @@ def test_scene_rejects_short_observations(tmp_path: Path) -> None:
 
 
 def test_pose_from_keypoints_inverts_the_env() -> None:
-    from vqbet_cli.envs.pusht import block_keypoints
+    from vqbet_cli.envs.pusht.env import block_keypoints
 
     for pose in [(100.0, 200.0, 0.3), (300.0, 400.0, -2.5), (256.0, 256.0, 3.0)]:
         np.testing.assert_allclose(

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from tests.models.tiny import tiny_vqbet
-from vqbet_cli.config import PolicyConfig
+from vqbet_cli.config import VQBeTConfig
 from vqbet_cli.errors import UsageError
 from vqbet_cli.models.vqbet import VQBeT
 
@@ -54,7 +54,7 @@ def test_offset_codes_follow_the_predicted_distribution(autoregressive: bool) ->
 
 def test_unknown_offset_codes_are_refused() -> None:
     with pytest.raises(UsageError, match="offset_codes"):
-        PolicyConfig(offset_codes="predicted").validate()
+        VQBeTConfig(offset_codes="predicted").validate()
 
 
 def test_training_decodes_through_a_table_of_every_code_combination() -> None:

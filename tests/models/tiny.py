@@ -6,19 +6,19 @@ from typing import Any
 
 import torch
 
-from vqbet_cli.config import PolicyConfig, TokenizerConfig
+from vqbet_cli.config import TokenizerConfig, VQBeTConfig
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.models.vqbet import VQBeT
 
 
 def tiny_vqbet(chunk: int = 2, layers: int = 2, **policy: Any) -> VQBeT:
-    """Seeded weights; `policy` overrides the PolicyConfig fields."""
+    """Seeded weights; `policy` overrides the VQBeTConfig fields."""
     torch.manual_seed(0)
     tok = ActionTokenizer(
         TokenizerConfig(chunk=chunk, layers=layers, codebook_size=4, latent_dim=8, hidden_dim=16),
         2,
     )
-    cfg = PolicyConfig(
+    cfg = VQBeTConfig(
         **{"obs_window": 3, "n_layer": 1, "n_head": 2, "n_embd": 16, "head_hidden": 16}
         | {"dropout": 0.0}
         | policy

@@ -18,7 +18,7 @@ from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import RunConfig
-from vqbet_cli.envs.pusht import PushTEnv
+from vqbet_cli.envs.pusht.env import PushTEnv
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.train import evaluation
 from vqbet_cli.train.stages import train_policy, train_tokenizer
@@ -37,9 +37,7 @@ def use_short_pusht(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make the registry's `pusht` the short one (evaluations build their envs by name)."""
     from vqbet_cli.envs import registry
 
-    spec = dataclasses.replace(
-        registry.ENVS["pusht"], entry_point=f"{__name__}:{ShortPushT.__name__}"
-    )
+    spec = dataclasses.replace(registry.ENVS["pusht"], env_class=lambda: ShortPushT)
     monkeypatch.setitem(registry.ENVS, "pusht", spec)
 
 

@@ -21,12 +21,12 @@ import pytest
 import torch
 
 from tests.train.conftest import TINY_CONFIG, interrupt_after_checkpoint, make_store
+from vqbet_cli.artifacts import checkpoint as checkpoint_module
 from vqbet_cli.artifacts.checkpoint import latest_checkpoint, recover_checkpoints, remove_checkpoint
 from vqbet_cli.artifacts.files import load_tensors
 from vqbet_cli.artifacts.logs import last_logged_metrics, read_log, trim_log
 from vqbet_cli.artifacts.runs import recover_interrupted_writes
 from vqbet_cli.errors import ArtifactError
-from vqbet_cli.artifacts import checkpoint as checkpoint_module
 
 REPO = Path(__file__).resolve().parents[2]
 

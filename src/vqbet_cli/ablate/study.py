@@ -275,8 +275,8 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
-    from vqbet_cli.evaluate.stats import metric_mean
     from vqbet_cli.models.policy import SamplingConfig
+    from vqbet_cli.stats import metric_mean
     from vqbet_cli.train.evaluation import evaluation_env
 
     cfg = load_run_config(source)

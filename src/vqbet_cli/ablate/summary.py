@@ -13,7 +13,7 @@ import numpy as np
 
 from vqbet_cli.ablate.variants import BASE
 from vqbet_cli.artifacts.files import atomic_write_text
-from vqbet_cli.evaluate.stats import small_sample_interval
+from vqbet_cli.stats import small_sample_interval
 
 RESULTS_JSON, TABLE_MD, BARS_PNG = "results.json", "table.md", "bars.png"
 

@@ -24,7 +24,7 @@ from vqbet_cli.artifacts.files import (
 from vqbet_cli.artifacts.logs import read_log
 from vqbet_cli.artifacts.runs import POLICY, TOKENIZER, load_run_config, locate_data
 from vqbet_cli.artifacts.tokenizer import load_tokenizer, run_tokenizer
-from vqbet_cli.config import PolicyConfig, RunConfig, dump_yaml, from_dict, load_yaml, to_dict
+from vqbet_cli.config import RunConfig, VQBeTConfig, dump_yaml, from_dict, load_yaml, to_dict
 from vqbet_cli.data.demonstrations import Demonstrations, load_demonstrations
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.models.methods import Method, get_method
@@ -113,7 +113,7 @@ def load_policy_model(
                 f"{folder}: trained with tokenizer {str(manifest.get('tokenizer_hash'))[:12]},"
                 f" not the one beside it ({tokenizer_hash[:12]})"
             )
-        model = VQBeT(from_dict(PolicyConfig, spec["policy"]), int(spec["obs_dim"]), tok)
+        model = VQBeT(from_dict(VQBeTConfig, spec["policy"]), int(spec["obs_dim"]), tok)
     else:
         mcfg = from_dict(method.config_class(), spec.get(method.section))
         model = method.build(mcfg, int(spec["obs_dim"]), int(spec["action_dim"]), None, None)

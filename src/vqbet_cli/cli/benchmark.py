@@ -55,9 +55,12 @@ def benchmark(
     import torch
 
     from vqbet_cli.artifacts.loader import load_policy
-    from vqbet_cli.bench.host import host_description
-    from vqbet_cli.bench.latency import interleaved_latency, latency_subject
-    from vqbet_cli.bench.measure import (
+    from vqbet_cli.console import progress_bar
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.methods import get_method
+    from vqbet_cli.timing.host import host_description
+    from vqbet_cli.timing.latency import interleaved_latency, latency_subject
+    from vqbet_cli.timing.measure import (
         BLOCKS,
         LATENCY_CALLS,
         WARMUP,
@@ -65,10 +68,7 @@ def benchmark(
         parameter_count,
         training_speed,
     )
-    from vqbet_cli.bench.subjects import baseline_policy
-    from vqbet_cli.console import progress_bar
-    from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.methods import get_method
+    from vqbet_cli.timing.subjects import baseline_policy
     from vqbet_cli.train.precision import check_precision
 
     names = [m.strip() for m in methods.split(",") if m.strip()]

@@ -152,7 +152,7 @@ def import_data(
     Example: vqbet data import ../shared/data/pusht/pusht_cchi_v7_replay.zarr
     --format diffusion-policy --out pusht.zarr
     """
-    from vqbet_cli.data.importers import get_importer
+    from vqbet_cli.envs.registry import get_importer
     from vqbet_cli.errors import UsageError
 
     importer = get_importer(fmt)
@@ -194,13 +194,14 @@ def download(
     from pathlib import PurePosixPath
 
     from vqbet_cli.artifacts.files import ensure_writable_target
-    from vqbet_cli.data.download import download_dataset, get_dataset
+    from vqbet_cli.data.download import download_dataset
+    from vqbet_cli.envs.registry import dataset_source
 
-    dataset = get_dataset(name)
+    dataset = dataset_source(name)
     ensure_writable_target(out_dir / PurePosixPath(dataset.member).name, force)
     with progress_bar(f"{dataset.name} from {url or dataset.url}", total=None, unit="bytes") as bar:
         result = download_dataset(
-            name,
+            dataset,
             out_dir,
             url=url,
             sha256=sha256,
@@ -309,8 +310,8 @@ def collect(
 ) -> None:
     import dataclasses
 
-    from vqbet_cli.data.collect import collect_episodes
-    from vqbet_cli.data.takeover import Takeover
+    from vqbet_cli.collect.episodes import collect_episodes
+    from vqbet_cli.collect.takeover import Takeover
 
     with progress_bar("collecting", total=episodes) as bar:
         summary = collect_episodes(

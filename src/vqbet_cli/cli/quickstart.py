@@ -47,10 +47,10 @@ def quickstart(
     from vqbet_cli.artifacts.files import atomic_write_text, ensure_writable_target
     from vqbet_cli.artifacts.loader import SAMPLING_FILE, load_policy
     from vqbet_cli.cli.train import run_stages
+    from vqbet_cli.collect.episodes import collect_episodes
     from vqbet_cli.config import dump_yaml
-    from vqbet_cli.data.collect import collect_episodes
     from vqbet_cli.data.store import EpisodeStore
-    from vqbet_cli.envs.blockpush import N_MODES, mode_name
+    from vqbet_cli.envs.blockpush.env import N_MODES, mode_name
     from vqbet_cli.evaluate.rollouts import run_episodes, summarise
     from vqbet_cli.recipes import recipe_path
 

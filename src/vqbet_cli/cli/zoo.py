@@ -56,7 +56,7 @@ def _headline(card: dict[str, Any]) -> str:
     """The card's evaluation in its environment's headline metrics (the registry's, the
     ones `vqbet ablate` compares by): means of intervals, entropies in bits."""
     from vqbet_cli.envs.registry import ENVS
-    from vqbet_cli.evaluate.stats import metric_mean
+    from vqbet_cli.stats import metric_mean
 
     spec = ENVS.get(card.get("env", ""))
     evaluation = card.get("eval", {})

@@ -25,22 +25,20 @@ from pathlib import Path, PurePosixPath
 
 from vqbet_cli import __version__
 from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
+from vqbet_cli.data.sources import RemoteDataset
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import (
     ArtifactError,
     DataError,
     NetworkError,
-    UnknownNameError,
 )
 
 __all__ = [
-    "DATASETS",
     "DownloadResult",
     "ProgressCallback",
     "RemoteDataset",
     "download_dataset",
     "download_file",
-    "get_dataset",
 ]
 
 # Called with (bytes on disk so far, expected total or None when the server does not say).
@@ -56,54 +54,12 @@ _CONTENT_RANGE = re.compile(r"bytes\s+(\d+)-(\d+)/(\d+|\*)")
 
 
 @dataclass(frozen=True)
-class RemoteDataset:
-    """A dataset published as a zip archive holding one Zarr store."""
-
-    name: str
-    url: str
-    archive_sha256: str | None  # sha256 of the archive file; None = not pinned
-    member: str  # path of the Zarr store inside the zip
-    content_fingerprint: str | None  # EpisodeStore.fingerprint() once extracted; None = not pinned
-    licence: str
-    description: str
-
-
-@dataclass(frozen=True)
 class DownloadResult:
     path: Path  # the extracted store
     archive_sha256: str  # sha256 of the whole archive as received
     content_fingerprint: str  # EpisodeStore.fingerprint() of the extracted store
     bytes_downloaded: int  # bytes received over the network by this call
     resumed: bool  # True when an earlier partial download was continued
-
-
-DATASETS: dict[str, RemoteDataset] = {
-    "pusht": RemoteDataset(
-        name="pusht",
-        url="https://diffusion-policy.cs.columbia.edu/data/training/pusht.zip",
-        # Not pinned: the archive could not be fetched from the offline machine this entry
-        # was written on, so its hash is unknown. The extracted content is pinned instead
-        # (below), which is what matters for reproducibility.
-        archive_sha256=None,
-        member="pusht/pusht_cchi_v7_replay.zarr",
-        # EpisodeStore.fingerprint() of the v7 replay buffer (the same release as the archive's
-        # content), computed from a local copy of the store.
-        content_fingerprint="3100faef1d490ceb54f9981ba78ecc7c6a90a3a7883651470d7b12c299a25734",
-        licence="MIT (Columbia AI & Robotics Lab)",
-        description=(
-            "Push-T: 206 human demonstrations pushing a T-shaped block into a target pose "
-            "(Diffusion Policy, Chi et al. 2023), low-dimensional state replay buffer."
-        ),
-    ),
-}
-
-
-def get_dataset(name: str) -> RemoteDataset:
-    """The registry entry for `name`, or UnknownNameError listing the known ones."""
-    try:
-        return DATASETS[name]
-    except KeyError:
-        raise UnknownNameError("dataset", name, list(DATASETS)) from None
 
 
 # ----- one file over HTTP -------------------------------------------------------------------
@@ -331,7 +287,7 @@ def _archive_name(url: str, dataset: str) -> str:
 
 # ----- a dataset ----------------------------------------------------------------------------
 def download_dataset(
-    name: str,
+    dataset: RemoteDataset,
     out_dir: Path,
     *,
     url: str | None = None,
@@ -339,14 +295,13 @@ def download_dataset(
     force: bool = False,
     progress: ProgressCallback | None = None,
 ) -> DownloadResult:
-    """Download dataset `name` and extract its store to `out_dir/<member basename>`.
+    """Download `dataset` and extract its store to `out_dir/<member basename>`.
 
     `url` points at a mirror or a test server; the pinned content fingerprint is checked only
     for the official URL, since another URL may serve other content. `sha256` overrides the
     pinned archive hash. An existing output is replaced only with `force`, and only once the
     new store is complete and verified.
     """
-    dataset = get_dataset(name)
     out_dir = Path(out_dir)
     final = out_dir / PurePosixPath(dataset.member.strip("/")).name
     # Refuse before spending a download on an output we would not be allowed to write.

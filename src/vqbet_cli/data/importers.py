@@ -15,7 +15,7 @@ import numpy as np
 
 from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
 from vqbet_cli.data.store import EpisodeStore, iter_episodes
-from vqbet_cli.errors import DataError, UnknownNameError
+from vqbet_cli.errors import DataError
 
 Progress = Callable[[int, int], None]
 
@@ -169,13 +169,3 @@ IMPORTERS: dict[str, Callable[..., ImportResult]] = {
     "diffusion-policy": import_diffusion_policy,
     "npz": import_npz,
 }
-
-
-def get_importer(name: str) -> Callable[..., ImportResult]:
-    # The kitchen importers live in their own module, which imports this one.
-    from vqbet_cli.data.kitchen_import import KITCHEN_IMPORTERS
-
-    importers = {**IMPORTERS, **KITCHEN_IMPORTERS}
-    if name not in importers:
-        raise UnknownNameError("import format", name, list(importers))
-    return importers[name]

@@ -1,4 +1,4 @@
-"""Environments: one module per environment, registered by name and as Gymnasium envs.
+"""Environments: one package per environment, registered by name and as Gymnasium envs.
 
 `import vqbet_cli.envs` registers every environment with Gymnasium, so
 `gymnasium.make("vqbet/PushT-v0")` works after it; without the import,
@@ -17,7 +17,7 @@ def register_gymnasium_envs() -> None:
 
     for spec in ENVS.values():
         if spec.gym_id not in gymnasium.registry:
-            gymnasium.register(id=spec.gym_id, entry_point=spec.entry_point)
+            gymnasium.register(id=spec.gym_id, entry_point=spec.make)
 
 
 register_gymnasium_envs()

@@ -1,111 +1,22 @@
-"""Environments by name. Entries are cheap to list; an environment's module loads on `make`."""
+"""Environments by name: one line per environment package, each giving its `EnvSpec`.
+
+Adding an environment is one package under `envs/` plus one line in `_PACKAGES`
+(docs/adding-an-environment.md walks through it).
+"""
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
+from vqbet_cli.data.sources import RemoteDataset
+from vqbet_cli.envs import blockpush, kitchen, pusht
+from vqbet_cli.envs.spec import EnvSpec
 from vqbet_cli.errors import UnknownNameError
 
+_PACKAGES = (pusht, blockpush, kitchen)
 
-@dataclass(frozen=True)
-class EnvSpec:
-    name: str
-    entry_point: str  # "module:Class"
-    gym_id: str
-    description: str
-    # "module:function" replaying a recorded store in this env, or None.
-    replay: str | None = None
-    # "module:function" making the scripted expert, `make_expert(env, rng, noise)`, or None.
-    expert: str | None = None
-    # "module:function" turning finished evaluation episodes into the env's own metrics.
-    metrics: str | None = None
-    # "module:function" labelling a finished rollout from its last info (see evaluate/outcomes).
-    outcome: str | None = None
-    # "module:function" labelling a stored episode `(arrays, meta)` the same way.
-    data_outcome: str | None = None
-    # The key of `vqbet eval`'s metrics that ranks checkpoints (higher is better).
-    main_metric: str = "success_rate"
-    # The last info's key that scores one episode, for the score histogram of `vqbet eval`.
-    score: str = "is_success"
-    # The metrics a comparison of policies shows (`vqbet ablate`), the main one first.
-    headline: tuple[str, ...] = ("success_rate",)
-    # Resident memory of one more instance, in MB (benchmarks/performance/env_memory.py):
-    # sizes `vqbet eval`'s default batch (evaluate/budget.py). None: not measured, not capped.
-    memory_mb: float | None = None
-
-    def load(self) -> Callable[..., Any]:
-        return resolve_target(self.entry_point)
-
-    @property
-    def fps(self) -> float | None:
-        """The environment's control rate (its Gymnasium `render_fps`), for stored episodes."""
-        return getattr(self.load(), "metadata", {}).get("render_fps")
-
-
-ENVS: dict[str, EnvSpec] = {
-    spec.name: spec
-    for spec in (
-        EnvSpec(
-            name="pusht",
-            entry_point="vqbet_cli.envs.pusht:PushTEnv",
-            gym_id="vqbet/PushT-v0",
-            description=(
-                "Push a T block onto a goal pose (Diffusion Policy's PushT; 20-d keypoints)"
-            ),
-            replay="vqbet_cli.envs.replay:replay_pusht",
-            metrics="vqbet_cli.evaluate.metrics:pusht_metrics",
-            outcome="vqbet_cli.evaluate.outcomes:pusht_outcome",
-            data_outcome="vqbet_cli.evaluate.outcomes:pusht_data_outcome",
-            main_metric="final_coverage",
-            score="coverage",
-            headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
-            memory_mb=0.5,  # benchmarks/performance/env_memory.py: 0.5 MB per instance
-        ),
-        EnvSpec(
-            name="blockpush",
-            entry_point="vqbet_cli.envs.blockpush:BlockPushEnv",
-            gym_id="vqbet/BlockPush-v0",
-            description=(
-                "Push two blocks into two targets, in any of 4 orders (IBC's multimodal BlockPush)"
-            ),
-            expert="vqbet_cli.envs.blockpush_oracle:make_expert",
-            metrics="vqbet_cli.evaluate.metrics:blockpush_metrics",
-            outcome="vqbet_cli.evaluate.outcomes:blockpush_outcome",
-            data_outcome="vqbet_cli.evaluate.outcomes:blockpush_data_outcome",
-            main_metric="p2",
-            score="n_placed",
-            headline=("p2", "p1", "mode_entropy_bits"),
-            memory_mb=0.2,  # benchmarks/performance/env_memory.py: 0.2 MB per instance
-        ),
-        EnvSpec(
-            name="kitchen",
-            entry_point="vqbet_cli.envs.kitchen:KitchenEnv",
-            gym_id="vqbet/Kitchen-v0",
-            description=(
-                "Franka Kitchen (gymnasium-robotics): 4 of 7 tasks in any order, 30-d state"
-            ),
-            expert="vqbet_cli.envs.kitchen_expert:make_expert",
-            metrics="vqbet_cli.evaluate.metrics:kitchen_metrics",
-            outcome="vqbet_cli.evaluate.outcomes:kitchen_outcome",
-            data_outcome="vqbet_cli.evaluate.outcomes:kitchen_data_outcome",
-            main_metric="tasks_mean",
-            score="tasks_done",
-            headline=("tasks_mean", "p4", "entropy_bits"),
-            # benchmarks/performance/env_memory.py: 58.7 to 64.6 MB per instance (--count 30, 20,
-            # 10); the highest, rounded up. Mostly each instance's own MuJoCo model
-            # (54 MB, 30 of them textures, loaded even when nothing is rendered).
-            memory_mb=65.0,
-        ),
-    )
-}
-
-
-def resolve_target(target: str) -> Any:
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
+ENVS: dict[str, EnvSpec] = {package.SPEC.name: package.SPEC for package in _PACKAGES}
 
 
 def get_spec(name: str) -> EnvSpec:
@@ -116,8 +27,33 @@ def get_spec(name: str) -> EnvSpec:
 
 def make_env(name: str, **kwargs: Any) -> Any:
     """Construct a registered environment by its registry name."""
-    return get_spec(name).load()(**kwargs)
+    return get_spec(name).make(**kwargs)
 
 
 def env_names() -> list[str]:
     return sorted(ENVS)
+
+
+def dataset_source(name: str) -> RemoteDataset:
+    """The published demonstrations of environment `name` (`vqbet data download NAME`)."""
+    sources = {spec.name: spec.source for spec in ENVS.values() if spec.source is not None}
+    if name not in sources:
+        raise UnknownNameError("dataset", name, list(sources))
+    return sources[name]
+
+
+def import_formats() -> dict[str, Callable[..., Any]]:
+    """Every `vqbet data import --format`: the general ones and each environment's own."""
+    from vqbet_cli.data.importers import IMPORTERS
+
+    formats = dict(IMPORTERS)
+    for spec in ENVS.values():
+        formats.update(spec.importers)
+    return formats
+
+
+def get_importer(name: str) -> Callable[..., Any]:
+    formats = import_formats()
+    if name not in formats:
+        raise UnknownNameError("import format", name, list(formats))
+    return formats[name]

@@ -13,7 +13,7 @@ import numpy as np
 
 from vqbet_cli.data.demonstrations import role_key
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.envs.registry import get_spec, resolve_target
+from vqbet_cli.envs.registry import get_spec
 from vqbet_cli.evaluate.plots import Trajectory
 
 # Trajectories of the data drawn in the data-vs-policy plot (evenly spread over the store).
@@ -32,7 +32,7 @@ def read_data_side(path: Path, env_name: str, plotted: int = PLOTTED_EPISODES) -
     """Every episode's outcome label and `plotted` episodes' observations of a store."""
     spec = get_spec(env_name)
     store = EpisodeStore.open(path)
-    label_of = resolve_target(spec.data_outcome) if spec.data_outcome else None
+    label_of = spec.data_outcome if spec.data_outcome else None
     obs_key = role_key(store, "obs", "obs")
     # Whole arrays in one read each: per-episode reads cost a metadata lookup apiece.
     obs = store.read(obs_key).astype(np.float32)

@@ -13,15 +13,19 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vqbet_cli.artifacts.files import atomic_write_bytes
+from vqbet_cli.envs.scene import scene_observations
 from vqbet_cli.errors import NotAvailableError
+
+if TYPE_CHECKING:
+    from vqbet_cli.envs.spec import PlotScene
 
 TRAJECTORIES_PNG = "trajectories.png"
 DATA_VS_POLICY_PNG = "data_vs_policy.png"
@@ -240,11 +244,10 @@ def _legend(
         name = INCOMPLETE_LABEL if label is None else label
         handles.append(Line2D([], [], color=colors[label], linewidth=2))
         names.append(f"{name} ({counts[label]})" if show_counts else name)
-    if env_name == "blockpush":
-        handles.append(Line2D([], [], color="#444444", linewidth=1.2))
-        names.append("pusher")
-        handles.append(Line2D([], [], color="#444444", linewidth=0.8, linestyle="--"))
-        names.append("blocks")
+    scene = _scene(env_name)
+    for line in scene.legend if scene is not None else ():
+        handles.append(Line2D([], [], color="#444444", linewidth=line.width, linestyle=line.style))
+        names.append(line.name)
     if handles:
         fig.legend(handles, names, loc="outside lower center", ncols=_legend_columns(fig, names))
 
@@ -262,108 +265,25 @@ def _draw_scene(
     env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
 ) -> str:
     """Draw the episodes over the env's scene on `ax`; return the panel's title stem."""
-    draw = _SCENES.get(env_name, _draw_generic)
+    scene = _scene(env_name)
     # Incomplete episodes go underneath so completed behaviour stays visible.
     ordered = sorted(episodes, key=lambda t: t.outcome is not None)
     # An episode with no observations has nothing to draw.
     ordered = [t for t in ordered if np.asarray(t.obs).size]
-    return draw(env_name, ax, ordered, colors)
+    if scene is None:
+        return _draw_generic(env_name, ax, ordered, colors)
+    return scene.draw(ax, ordered, colors)
 
 
-def _observations(episode: Trajectory, min_dim: int, env_name: str) -> np.ndarray:
-    obs = np.asarray(episode.obs, dtype=np.float64)
-    if obs.ndim == 1:
-        obs = obs[:, None]
-    if obs.ndim != 2 or obs.shape[1] < min_dim:
-        raise ValueError(
-            f"{env_name} plots need (T, >= {min_dim}) observations, got shape {obs.shape}"
-        )
-    return obs
+def _scene(env_name: str) -> PlotScene | None:
+    """The registered environment's own plot scene; None draws the generic one."""
+    from vqbet_cli.envs.registry import ENVS
+
+    spec = ENVS.get(env_name)
+    return spec.scene if spec is not None else None
 
 
 # ----- scenes -------------------------------------------------------------------------------
-
-
-def _draw_pusht(
-    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
-) -> str:
-    from matplotlib.patches import Polygon, Rectangle
-
-    from vqbet_cli.envs.pusht_geometry import GOAL_POSE, WALL_SEGMENTS, WORLD_SIZE, t_parts_world
-    from vqbet_cli.envs.pusht_render import GOAL_COLOR, WALL_COLOR
-
-    goal = _rgb(GOAL_COLOR)
-    for part in t_parts_world(GOAL_POSE):
-        ax.add_patch(Polygon(part, closed=True, facecolor=goal, edgecolor="none", alpha=0.6))
-    (lo, _), (hi, _) = WALL_SEGMENTS[1]
-    ax.add_patch(Rectangle((lo, lo), hi - lo, hi - lo, fill=False, edgecolor=_rgb(WALL_COLOR)))
-    for episode in episodes:
-        obs = _observations(episode, 20, env_name)
-        color = colors[episode.outcome]
-        # The block's start outline, recovered from the first observation's keypoints.
-        for part in t_parts_world(pusht_pose_from_keypoints(obs[0, :18].reshape(9, 2))):
-            ax.add_patch(
-                Polygon(part, closed=True, fill=False, edgecolor=color, linewidth=0.6, alpha=0.35)
-            )
-        agent = obs[:, 18:20]
-        ax.plot(agent[:, 0], agent[:, 1], color=color, linewidth=1.0, alpha=0.75)
-        ax.plot(*agent[0], marker="o", markersize=3, color=color)
-    ax.set_xlim(0.0, WORLD_SIZE)
-    # y points down in the env and its frames (image rows); keep plots looking the same.
-    ax.set_ylim(WORLD_SIZE, 0.0)
-    _scene_axes(ax)
-    return "PushT"
-
-
-def pusht_pose_from_keypoints(keypoints: np.ndarray) -> tuple[float, float, float]:
-    """The block pose (x, y, angle) whose keypoints best fit `keypoints` (9, 2), least squares."""
-    from vqbet_cli.envs.pusht_geometry import T_KEYPOINTS
-
-    world = np.asarray(keypoints, dtype=np.float64).reshape(-1, 2)
-    body_c = T_KEYPOINTS - T_KEYPOINTS.mean(axis=0)
-    world_c = world - world.mean(axis=0)
-    # The 2-D Procrustes rotation: angle of sum(body x world) over sum(body . world).
-    cross = float(np.sum(body_c[:, 0] * world_c[:, 1] - body_c[:, 1] * world_c[:, 0]))
-    dot = float(np.sum(body_c * world_c))
-    angle = math.atan2(cross, dot)
-    c, s = math.cos(angle), math.sin(angle)
-    mx, my = T_KEYPOINTS.mean(axis=0)
-    wx, wy = world.mean(axis=0)
-    return float(wx - (c * mx - s * my)), float(wy - (s * mx + c * my)), angle
-
-
-def _draw_blockpush(
-    env_name: str, ax: Any, episodes: Sequence[Trajectory], colors: dict[str | None, str]
-) -> str:
-    from matplotlib.patches import Circle
-
-    from vqbet_cli.envs.blockpush import GOAL_DISTANCE
-    from vqbet_cli.envs.blockpush_render import TARGET_COLORS, VIEW_SPAN, VIEW_X0, VIEW_Y1
-
-    # Targets first, all of them, so no episode's path is hidden under another's zone.
-    for episode in episodes:
-        first = _observations(episode, 16, env_name)[0]
-        for k in range(2):
-            centre = (first[6 + 3 * k], first[7 + 3 * k])
-            ax.add_patch(
-                Circle(centre, GOAL_DISTANCE, facecolor=_rgb(TARGET_COLORS[k]), edgecolor="none")
-            )
-    for episode in episodes:
-        obs = _observations(episode, 16, env_name)
-        color = colors[episode.outcome]
-        for k in range(2):
-            block = obs[:, 3 * k : 3 * k + 2]
-            ax.plot(block[:, 0], block[:, 1], color=color, linewidth=0.7, linestyle="--")
-            ax.plot(*block[0], marker="s", markersize=3, color=color, fillstyle="none")
-        pusher = obs[:, 12:14]
-        ax.plot(pusher[:, 0], pusher[:, 1], color=color, linewidth=1.1, alpha=0.8)
-    # The renderer's view: x to the right, y up.
-    ax.set_xlim(VIEW_X0, VIEW_X0 + VIEW_SPAN)
-    ax.set_ylim(VIEW_Y1 - VIEW_SPAN, VIEW_Y1)
-    _scene_axes(ax)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    return "BlockPush"
 
 
 def _draw_generic(
@@ -372,7 +292,7 @@ def _draw_generic(
     """Any other environment: the first two observation dimensions (or the first over time)."""
     two_d = all(np.asarray(t.obs).ndim == 2 and np.asarray(t.obs).shape[1] >= 2 for t in episodes)
     for episode in episodes:
-        obs = _observations(episode, 1, env_name)
+        obs = scene_observations(episode, 1, env_name)
         color = colors[episode.outcome]
         x, y = (obs[:, 0], obs[:, 1]) if two_d else (np.arange(len(obs)), obs[:, 0])
         ax.plot(x, y, color=color, linewidth=1.0, alpha=0.75)
@@ -380,20 +300,6 @@ def _draw_generic(
     ax.set_xlabel("obs[0]" if two_d else "step")
     ax.set_ylabel("obs[1]" if two_d else "obs[0]")
     return f"{env_name} (obs[0], obs[1])" if two_d else f"{env_name} (obs[0])"
-
-
-def _scene_axes(ax: Any) -> None:
-    ax.set_aspect("equal")
-    ax.tick_params(labelsize=FONT_SIZE - 2)
-
-
-def _rgb(color: tuple[int, int, int]) -> tuple[float, float, float]:
-    r, g, b = color
-    return r / 255, g / 255, b / 255
-
-
-_Scene = Callable[[str, Any, Sequence[Trajectory], dict[str | None, str]], str]
-_SCENES: dict[str, _Scene] = {"pusht": _draw_pusht, "blockpush": _draw_blockpush}
 
 
 def write_interval_bars(

@@ -8,7 +8,7 @@ from typing import Any
 
 from vqbet_cli.artifacts.files import atomic_write_text, read_json, sha256_file
 from vqbet_cli.errors import ArtifactError
-from vqbet_cli.evaluate.stats import metric_mean
+from vqbet_cli.stats import metric_mean
 
 REPORT = "report.md"
 METRICS = "metrics.json"

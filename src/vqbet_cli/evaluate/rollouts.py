@@ -16,8 +16,8 @@ import numpy as np
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import UsageError
 from vqbet_cli.evaluate.envgroup import EnvGroup, StepResult, scalar_info
-from vqbet_cli.evaluate.stats import latency_summary, proportion_interval
 from vqbet_cli.models.policy import Policy
+from vqbet_cli.stats import latency_summary, proportion_interval
 
 Progress = Callable[[int, int], None]
 # What `record=True` keeps of every step; `record` may also name a subset of these.
@@ -216,12 +216,12 @@ def measure_latency(
 
 def episode_outcomes(env_name: str, episodes: list[Episode]) -> list[str | None]:
     """Each episode's outcome label (None: not completed, or the env labels none)."""
-    from vqbet_cli.envs.registry import get_spec, resolve_target
+    from vqbet_cli.envs.registry import get_spec
 
     spec = get_spec(env_name)
     if spec.outcome is None:
         return [None] * len(episodes)
-    label_of = resolve_target(spec.outcome)
+    label_of = spec.outcome
     return [label_of(e.final_info) for e in episodes]
 
 
@@ -233,7 +233,7 @@ def summarise(
 ) -> dict[str, Any]:
     """The evaluation's metrics, JSON-ready: the common ones, the outcome distribution (and
     the data's, when its labels are given), then the environment's own."""
-    from vqbet_cli.envs.registry import get_spec, resolve_target
+    from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.evaluate.outcomes import matched_entropy_bits, outcome_summary
 
     metrics: dict[str, Any] = {
@@ -256,5 +256,5 @@ def summarise(
         )
     spec = get_spec(env_name)
     if spec.metrics is not None:
-        metrics.update(resolve_target(spec.metrics)(episodes))
+        metrics.update(spec.metrics(episodes))
     return metrics

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from torch import nn
 
-from vqbet_cli.config import BCConfig, BeTConfig, PolicyConfig, RunConfig, from_dict
+from vqbet_cli.config import BCConfig, BeTConfig, RunConfig, VQBeTConfig, from_dict
 from vqbet_cli.errors import NotAvailableError, UnknownNameError
 
 DIFFUSION_MODULE = "vqbet_cli.models.baselines.diffusion"
@@ -64,7 +64,7 @@ def fit_normalizers(model: nn.Module, fit: FitData) -> None:
 
 
 def _build_vqbet(
-    cfg: PolicyConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+    cfg: VQBeTConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
 ) -> nn.Module:
     from vqbet_cli.models.normalize import Normalizer
     from vqbet_cli.models.vqbet import VQBeT
@@ -134,7 +134,7 @@ def _diffusion_method(name: str, backbone: str) -> Method:
 
 METHODS: dict[str, Method] = {
     "vqbet": Method(
-        "vqbet", "policy", True, lambda: PolicyConfig, lambda cfg: cfg.policy, _build_vqbet
+        "vqbet", "policy", True, lambda: VQBeTConfig, lambda cfg: cfg.policy, _build_vqbet
     ),
     "bc": Method("bc", "bc", False, lambda: BCConfig, lambda cfg: cfg.bc, _build_bc),
     "bet": Method("bet", "bet", False, lambda: BeTConfig, lambda cfg: cfg.bet, _build_bet),

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vqbet_cli.config import PolicyConfig
+from vqbet_cli.config import VQBeTConfig
 from vqbet_cli.models.gpt import GPT
 from vqbet_cli.models.heads import CodeHeads, OffsetHead, focal_loss
 from vqbet_cli.models.interface import WindowChunkModel
@@ -18,7 +18,7 @@ from vqbet_cli.models.tokenizer import ActionTokenizer, combination_index
 class VQBeT(WindowChunkModel):
     """The trainable part of the policy; the tokenizer is held frozen beside it."""
 
-    def __init__(self, cfg: PolicyConfig, obs_dim: int, tokenizer: ActionTokenizer) -> None:
+    def __init__(self, cfg: VQBeTConfig, obs_dim: int, tokenizer: ActionTokenizer) -> None:
         super().__init__()
         self.cfg, self.obs_dim = cfg, obs_dim
         tcfg = tokenizer.cfg

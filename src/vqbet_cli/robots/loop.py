@@ -436,8 +436,8 @@ def _finish(summary: DeploySummary, robot: Robot, recording: Recording | None) -
     outcomes = getattr(robot, "outcomes", None)
     env = getattr(robot, "env_name", None)
     if outcomes and env:
-        from vqbet_cli.envs.registry import get_spec, resolve_target
+        from vqbet_cli.envs.registry import get_spec
 
         spec = get_spec(env)
         if spec.metrics:
-            summary.env_metrics = resolve_target(spec.metrics)(outcomes)
+            summary.env_metrics = spec.metrics(outcomes)

@@ -29,9 +29,9 @@ from vqbet_cli.artifacts.policy import BEST
 from vqbet_cli.config import TrainConfig
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.evaluate.rollouts import run_episodes, summarise
-from vqbet_cli.evaluate.stats import metric_mean
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
+from vqbet_cli.stats import metric_mean
 
 EVALS_FILE = "evals.jsonl"
 

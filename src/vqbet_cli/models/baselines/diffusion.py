@@ -52,7 +52,7 @@ class DiffusionConfig:
     n_head: int = 4
     dropout: float = 0.0
     # Training keeps a moving average of the weights and saves that (Chi et al.: power
-    # 0.75, at most 0.9999; vqbet_cli.train.average). 0 trains and saves the raw weights.
+    # 0.75, at most 0.9999; train/average.py). 0 trains and saves the raw weights.
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
 

@@ -1,0 +1,80 @@
+"""What the rest of the tool may ask of an environment: its `EnvSpec`.
+
+Each environment is one package, `envs/<name>/`, whose `__init__.py` builds its spec from
+its own modules. The spec holds callables, never import strings: the simulator and the
+expert load only when called, so listing the registry stays cheap.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from vqbet_cli.data.sources import RemoteDataset
+
+# A finished rollout's last info -> its outcome label (None: the behaviour did not complete).
+Outcome = Callable[[Mapping[str, Any]], "str | None"]
+# A stored episode's (arrays, meta) -> the same kind of label, for the data's distribution.
+DataOutcome = Callable[[Mapping[str, Any], Mapping[str, Any]], "str | None"]
+
+
+@dataclass(frozen=True)
+class LegendLine:
+    """A line style a plot scene draws, named in the plot's legend (e.g. "pusher")."""
+
+    name: str
+    width: float
+    style: str = "-"
+
+
+@dataclass(frozen=True)
+class PlotScene:
+    """How `vqbet eval` draws the environment under the episodes' paths.
+
+    `draw(ax, episodes, colors)` draws on a matplotlib axes and returns the panel title;
+    `episodes` are `evaluate.plots.Trajectory`, `colors` maps outcome labels to colours."""
+
+    draw: Callable[[Any, Sequence[Any], Mapping[str | None, str]], str]
+    legend: tuple[LegendLine, ...] = ()
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    name: str
+    # The environment's class (a gymnasium.Env), loaded on call: its module imports then.
+    env_class: Callable[[], type]
+    gym_id: str
+    description: str
+    # `make_expert(env, rng, noise)`, the scripted expert that `vqbet data collect` runs.
+    expert: Callable[..., Any] | None = None
+    # Finished evaluation episodes -> the environment's own metrics.
+    metrics: Callable[[Sequence[Any]], dict[str, Any]] | None = None
+    # Labels for rollouts and for stored episodes, comparable with each other.
+    outcome: Outcome | None = None
+    data_outcome: DataOutcome | None = None
+    # `replay(store, progress=None) -> envs.replay.ReplayReport`: recorded actions replayed.
+    replay: Callable[..., Any] | None = None
+    scene: PlotScene | None = None
+    # Where the environment's public demonstrations can be downloaded (`vqbet data download`).
+    source: RemoteDataset | None = None
+    # Import formats only this environment's data comes in (`vqbet data import --format`).
+    importers: Mapping[str, Callable[..., Any]] = field(default_factory=dict)
+    # The key of `vqbet eval`'s metrics that ranks checkpoints (higher is better).
+    main_metric: str = "success_rate"
+    # The last info's key that scores one episode, for the score histogram of `vqbet eval`.
+    score: str = "is_success"
+    # The metrics a comparison of policies shows (`vqbet ablate`), the main one first.
+    headline: tuple[str, ...] = ("success_rate",)
+    # Resident memory of one more instance, in MB (benchmarks/performance/env_memory.py):
+    # sizes `vqbet eval`'s default batch (evaluate/budget.py). None: not measured, not capped.
+    memory_mb: float | None = None
+
+    def make(self, **kwargs: Any) -> Any:
+        """A new instance of the environment."""
+        return self.env_class()(**kwargs)
+
+    @property
+    def fps(self) -> float | None:
+        """The environment's control rate (its Gymnasium `render_fps`), for stored episodes."""
+        return getattr(self.env_class(), "metadata", {}).get("render_fps")
