@@ -25,6 +25,9 @@ def test_recorded_actions_retrace_the_recorded_blocks(pusht_zarr: Path) -> None:
     assert worst == OVERLAPPING_START_EPISODES
     others = np.delete(report.block_err_px, sorted(OVERLAPPING_START_EPISODES))
     assert others.max() < 0.01
+    # What the README states: every demo but those two ends within 0.002 px.
+    assert summary["matching_tolerance_px"] == 0.002
+    assert summary["matching_episodes"] == 206 - len(OVERLAPPING_START_EPISODES)
 
 
 def test_replay_refuses_nan_actions(tmp_path: Path, pusht_subset: Path) -> None:

@@ -248,6 +248,7 @@ def replay(
         "p95 (px)",
         "max (px)",
         "median final coverage",
+        "matching",
         title=f"replay of {path} in {env}",
     )
     table.add_row(
@@ -256,6 +257,7 @@ def replay(
         f"{summary['p95_block_err_px']:.2e}",
         f"{summary['max_block_err_px']:.3g}",
         f"{summary['median_final_coverage']:.4f}",
+        f"{summary['matching_episodes']} within {summary['matching_tolerance_px']} px",
     )
     out.print(table)
     worst = ", ".join(

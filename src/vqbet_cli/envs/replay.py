@@ -13,6 +13,10 @@ from vqbet_cli.errors import DataError, NotAvailableError
 
 Progress = Callable[[int, int], None]
 
+# A replayed episode "matches" its recording when its final block position is this close
+# (pixels of the 512-unit world): far below one unit, so only float rounding separates them.
+MATCH_TOLERANCE_PX = 0.002
+
 
 @dataclass
 class ReplayReport:
@@ -32,6 +36,8 @@ class ReplayReport:
             "median_block_err_px": float(np.median(err)),
             "p95_block_err_px": float(np.percentile(err, 95)),
             "max_block_err_px": float(np.max(err)),
+            "matching_tolerance_px": MATCH_TOLERANCE_PX,
+            "matching_episodes": int(np.sum(err <= MATCH_TOLERANCE_PX)),
             "median_final_coverage": float(np.median(self.final_coverage)),
             "worst_episodes": [{"episode": int(i), "block_err_px": float(err[i])} for i in worst],
             **self.extra,

@@ -55,7 +55,18 @@ def test_mujoco_releases_that_break_the_kitchen_are_refused(version: str, works:
 
 
 def test_the_installed_mujoco_loads_the_kitchen() -> None:
-    check_mujoco()  # the pinned release: construction works (every test here builds one)
+    import mujoco
+
+    check_mujoco()  # the installed release is not one of those refused
+    env = KitchenEnv()
+    try:
+        obs, _ = env.reset(seed=0)
+        # The Franka Kitchen model itself: the arm's 9 joints and the scene's objects.
+        assert isinstance(env.model, mujoco.MjModel)
+        assert env.model.nq > 9 and env.model.nbody > 10
+        assert obs.shape == (30,) and np.all(np.isfinite(obs))
+    finally:
+        env.close()
 
 
 def test_the_first_kitchens_made_are_freed_once_closed() -> None:
