@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import synthetic_pusht_arrays, write_dp_store
-from vqbet_cli.data.importers import import_diffusion_policy, import_npz
+from vqbet_cli.data.importers import import_npz
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.data.validate import validate_store
 from vqbet_cli.envs.registry import get_importer
@@ -16,7 +16,7 @@ from vqbet_cli.errors import DataError, OutputExistsError, UnknownNameError
 def test_pusht_import_is_lossless_and_adds_the_20_number_observation(
     pusht_subset: Path, tmp_path: Path
 ) -> None:
-    result = import_diffusion_policy(pusht_subset, tmp_path / "out.zarr")
+    result = get_importer("diffusion-policy")(pusht_subset, tmp_path / "out.zarr")
     src, out = EpisodeStore.open(pusht_subset), EpisodeStore.open(tmp_path / "out.zarr")
     assert (result.episodes, result.steps) == (src.n_episodes, src.n_steps)
     assert out.is_native and out.env == "pusht" and out.fps == 10
@@ -43,7 +43,7 @@ def test_import_with_nan_writes_nothing(tmp_path: Path) -> None:
     arrays["action"][14, 0] = np.nan
     src = write_dp_store(tmp_path / "src.zarr", arrays, ends)
     with pytest.raises(DataError, match="NaN or inf in episode 1 at step 4"):
-        import_diffusion_policy(src, tmp_path / "out.zarr")
+        get_importer("diffusion-policy")(src, tmp_path / "out.zarr")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["src.zarr"]
 
 
@@ -54,9 +54,9 @@ def test_existing_output_is_kept_without_force_and_replaced_with_it(
     dest.mkdir()
     (dest / "precious.txt").write_text("keep me")
     with pytest.raises(OutputExistsError, match="--force"):
-        import_diffusion_policy(dp_store, dest)
+        get_importer("diffusion-policy")(dp_store, dest)
     assert (dest / "precious.txt").read_text() == "keep me"
-    import_diffusion_policy(dp_store, dest, force=True)
+    get_importer("diffusion-policy")(dp_store, dest, force=True)
     assert not (dest / "precious.txt").exists()
     assert EpisodeStore.open(dest).n_episodes == 3
 

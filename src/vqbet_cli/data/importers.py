@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
+from vqbet_cli.data.adapters import ImportAdapter
 from vqbet_cli.data.store import EpisodeStore, iter_episodes
 from vqbet_cli.errors import DataError
 
@@ -45,37 +46,29 @@ def _check_finite(
             )
 
 
-def _pusht_observation(episode: dict[str, np.ndarray]) -> np.ndarray:
-    """PushT's low-dim observation: 9 keypoints flattened x0, y0, ..., then agent x, y."""
-    keypoints = episode["keypoint"].reshape(len(episode["keypoint"]), -1)
-    return np.concatenate([keypoints, episode["state"][:, :2]], axis=1).astype(np.float32)
-
-
-def _is_pusht(store: EpisodeStore) -> bool:
-    keys = set(store.keys)
-    return (
-        {"keypoint", "state", "action"} <= keys
-        and store.array("keypoint").shape[1:] == (9, 2)
-        and store.array("state").shape[1:] == (5,)
-    )
-
-
 def import_diffusion_policy(
-    source: Path, dest: Path, *, force: bool = False, progress: Progress | None = None
+    source: Path,
+    dest: Path,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    adapters: Sequence[ImportAdapter] = (),
 ) -> ImportResult:
-    """A Diffusion-Policy replay buffer; PushT buffers also get the 20-number `obs` key."""
+    """A Diffusion-Policy replay buffer. A buffer that one of `adapters` recognises (the
+    registered environments' own, through `vqbet data import`) also gets that
+    environment's `obs` key, its name and its control rate."""
     dest = Path(dest)
     ensure_writable_target(dest, force)
     src = EpisodeStore.open(source)
-    pusht = _is_pusht(src)
+    adapter = next((a for a in adapters if a.recognises(src)), None)
     keys = src.keys
     image_keys = [k for k in keys if src.array(k).ndim == 4 and src.array(k).shape[-1] in (1, 3)]
-    obs_keys = ["obs"] if pusht or "obs" in keys else []
+    obs_keys = ["obs"] if adapter is not None or "obs" in keys else []
     with atomic_directory(dest, force=force) as tmp:
         out = EpisodeStore.create(
             tmp,
-            env="pusht" if pusht else src.attrs.get("env"),
-            fps=10 if pusht else src.attrs.get("fps"),
+            env=adapter.env if adapter is not None else src.attrs.get("env"),
+            fps=adapter.fps if adapter is not None else src.attrs.get("fps"),
             obs_keys=obs_keys,
             action_keys=["action"] if "action" in keys else [],
             image_keys=image_keys,
@@ -83,8 +76,8 @@ def import_diffusion_policy(
         )
         for index, episode in enumerate(iter_episodes(src, keys)):
             _check_finite(episode, index, Path(source))
-            if pusht:
-                episode = {"obs": _pusht_observation(episode), **episode}
+            if adapter is not None:
+                episode = {"obs": adapter.observation(episode), **episode}
             out.append_episode(episode)
             if progress:
                 progress(index + 1, src.n_episodes)

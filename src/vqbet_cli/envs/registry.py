@@ -6,6 +6,8 @@ Adding an environment is one package under `envs/` plus one line in `_PACKAGES`
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -43,10 +45,17 @@ def dataset_source(name: str) -> RemoteDataset:
 
 
 def import_formats() -> dict[str, Callable[..., Any]]:
-    """Every `vqbet data import --format`: the general ones and each environment's own."""
+    """Every `vqbet data import --format`: the general ones, which recognise each
+    environment's stores through its import adapter, and each environment's own."""
     from vqbet_cli.data.importers import IMPORTERS
 
-    formats = dict(IMPORTERS)
+    adapters = tuple(spec.import_adapter for spec in ENVS.values() if spec.import_adapter)
+    formats = {
+        name: functools.partial(importer, adapters=adapters)
+        if "adapters" in inspect.signature(importer).parameters
+        else importer
+        for name, importer in IMPORTERS.items()
+    }
     for spec in ENVS.values():
         formats.update(spec.importers)
     return formats

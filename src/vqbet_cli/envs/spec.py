@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vqbet_cli.data.adapters import ImportAdapter
 from vqbet_cli.data.sources import RemoteDataset
 
 # A finished rollout's last info -> its outcome label (None: the behaviour did not complete).
@@ -60,6 +61,8 @@ class EnvSpec:
     source: RemoteDataset | None = None
     # Import formats only this environment's data comes in (`vqbet data import --format`).
     importers: Mapping[str, Callable[..., Any]] = field(default_factory=dict)
+    # How general formats (a Diffusion Policy buffer) yield this environment's observation.
+    import_adapter: ImportAdapter | None = None
     # The key of `vqbet eval`'s metrics that ranks checkpoints (higher is better).
     main_metric: str = "success_rate"
     # The last info's key that scores one episode, for the score histogram of `vqbet eval`.

@@ -2,12 +2,12 @@
 
 `env` the simulator, `geometry` the shapes, `render` its frames, `metrics` its metrics and
 outcome labels, `scene` its plot, `replay` the check against the human demos, `source`
-where those demos are published.
+where those demos are published, `importing` how their buffers become episode stores.
 """
 
 from __future__ import annotations
 
-from vqbet_cli.envs.pusht import metrics, replay, scene, source
+from vqbet_cli.envs.pusht import importing, metrics, replay, scene, source
 from vqbet_cli.envs.spec import EnvSpec, PlotScene
 
 
@@ -28,6 +28,7 @@ SPEC = EnvSpec(
     data_outcome=metrics.pusht_data_outcome,
     scene=PlotScene(scene.draw_pusht),
     source=source.SOURCE,
+    import_adapter=importing.ADAPTER,
     main_metric="final_coverage",
     score="coverage",
     headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
