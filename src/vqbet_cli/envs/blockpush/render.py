@@ -5,7 +5,7 @@ the right and y up: world (x, y) lands at column (x - VIEW_X0) / VIEW_SPAN * siz
 (VIEW_Y1 - y) / VIEW_SPAN * size, so the blocks start near the bottom and the targets lie
 near the top. Drawn in order: each target's goal region (a light disc of radius
 GOAL_DISTANCE) with its square pose inside, the blocks, the pusher. The anti-aliased canvas
-is PushT's (`pusht_render`), which works in a 512-unit world; metres are mapped onto it.
+is the shared one (`envs/raster.py`), which spans 512 units; metres are mapped onto it.
 """
 
 from __future__ import annotations
