@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from vqbet_cli.models.policy import zoo_root
+from vqbet_cli.artifacts.zoo import zoo_root
 
 
 def shipped(name: str):
@@ -73,7 +73,7 @@ def test_zoo_kitchen_card_names_its_commands_and_evaluation(kitchen_zoo) -> None
 
 def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
     # zoo:kitchen ships only at 3 of 4 tasks with task orders within 25% of the data's entropy.
-    from vqbet_cli.evaluate.stats import metric_mean
+    from vqbet_cli.stats import metric_mean
 
     evaluation = json.loads((kitchen_zoo / "card.json").read_text())["eval"]
     assert metric_mean(evaluation["tasks_mean"]) >= 3.0
@@ -88,3 +88,147 @@ def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
     checks = verify_model(shipped(name))
     assert {check.folder for check in checks} >= {"tokenizer", "policy", "card.json", "eval"}
     assert [problem for check in checks for problem in check.problems] == []
+
+
+# ----- regression pins: each zoo model's behaviour ------------------------------------------
+# Both pins run float64 inference (named, not left to the default) and the model's own
+# sampling (kitchen's sampling.yaml: temperature 0.7; pusht and blockpush: the default,
+# temperature 1), sampling seed 0, each environment row drawing its codes from the stream
+# its episode seed names, so the numbers are exact.
+
+PIN_SEEDS = (100000, 100001)
+
+# The actions (seed, step, action) of the first 4 closed-loop steps from env.reset(seed)
+# for each of PIN_SEEDS, both run side by side; measured on the shipped models.
+# fmt: off
+PINNED_ACTIONS = {
+    "pusht": [  # target pixel positions
+        [[226.09154, 126.09336], [229.52933, 123.98906], [230.76883, 114.58176],
+         [236.29041, 108.38744]],
+        [[379.12085, 225.25238], [378.50034, 239.5685], [378.2543, 253.47736],
+         [378.66943, 268.39169]],
+    ],
+    "blockpush": [  # pusher moves, metres
+        [[-0.00047098825, 0.030102124], [0.0044733929, 0.030272074],
+         [0.004398243, 0.031500347], [0.0029446795, 0.02916107]],
+        [[-0.00038082188, 0.03038902], [-0.0022021323, 0.030352974],
+         [-0.0051865061, 0.030275861], [-0.0094617363, 0.029380793]],
+    ],
+    "kitchen": [  # joint velocities
+        [
+            [-0.32156003, 0.035117615, -0.24356931, -0.87974483, 0.058116689, 1.0030675,
+             -0.41486663, -0.30061844, -0.23247415],
+            [-0.51348931, -0.034687504, -0.32013023, -0.66068357, 0.087449469, 0.89395952,
+             -0.27744815, -0.22533061, -0.19655864],
+            [-0.6286692, -0.007611996, -0.37724, -0.59809846, 0.12149291, 0.98529321,
+             -0.30081943, -0.14694011, -0.12917598],
+            [-0.76863372, 0.026474284, -0.43237999, -0.51263082, 0.12814263, 0.99813616,
+             -0.34424269, -0.084398299, -0.078832537],
+        ],
+        [
+            [-0.99315602, -0.32633826, 0.36679649, 0.72246641, 0.2797505, 0.61113966,
+             0.30332309, -0.070021845, -0.0047130417],
+            [-1.0030687, -0.67586732, 0.26070777, 0.98637736, 0.043053202, -0.070776694,
+             0.44114429, -0.011268399, 0.020625306],
+            [-0.99914533, -0.8962326, 0.22596709, 0.99466062, -0.027095949, -0.032799371,
+             0.49643964, 0.020023666, 0.01760127],
+            [-0.99812245, -0.99615645, 0.13415675, 1.0007204, -0.14004177, -0.074206382,
+             0.51664853, 0.01593275, 0.0056185061],
+        ],
+    ],
+}
+# fmt: on
+# Tolerance: the pins carry 8 significant digits of the float32 actions (rounding <= 5e-8
+# relative), and float64 inference gives the same float32 actions whatever the batch (the
+# seeds run one at a time give these same numbers), so rtol 1e-6 leaves room for rounding
+# only. Even float32 inference moves them by up to 3e-5 relative for blockpush and 1e-5 for
+# kitchen (for pusht 2e-7, inside the tolerance).
+PIN_RTOL, PIN_ATOL = 1e-6, 1e-9
+
+
+def closed_loop_actions(name: str, steps: int = 4) -> np.ndarray:
+    """zoo:NAME's actions (seed, step, action) in closed loop from env.reset(seed) for each
+    of PIN_SEEDS, the environments stepped side by side."""
+    import vqbet_cli
+    from vqbet_cli.envs import make_env
+
+    policy = vqbet_cli.load_policy(f"zoo:{name}", dtype="float64")
+    card = json.loads((shipped(name) / "card.json").read_text())
+    assert policy.sampling.temperature == card["sampling"]["temperature"]
+    assert policy.sampling.seed == 0
+    envs = [make_env(policy.env) for _ in PIN_SEEDS]
+    obs = np.stack([env.reset(seed=seed)[0] for env, seed in zip(envs, PIN_SEEDS, strict=True)])
+    policy.reset(len(PIN_SEEDS), keys=PIN_SEEDS)
+    actions = []
+    for _ in range(steps):
+        actions.append(policy.act_batch(obs))
+        obs = np.stack([env.step(a)[0] for env, a in zip(envs, actions[-1], strict=True)])
+    return np.stack(actions, axis=1)
+
+
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen"])
+def test_zoo_model_actions_are_pinned(name: str) -> None:
+    # The first step's actions depend on the reset observations alone; later ones also on
+    # the environment's response to the actions before.
+    actions = closed_loop_actions(name)
+    np.testing.assert_allclose(actions, PINNED_ACTIONS[name], rtol=PIN_RTOL, atol=PIN_ATOL)
+
+
+def widened_band(interval: dict, episodes: int, top: float, z: float = 3.0) -> tuple[float, float]:
+    """Where the mean of `episodes` episodes on other seeds is expected: the card's 95%
+    interval (1.96 standard errors of a mean over interval["n"] episodes each side) widened
+    to `z` standard errors of a mean over `episodes`, within the metric's range [0, top]."""
+    mean = interval["mean"]
+    widen = z / 1.96 * (interval["n"] / episodes) ** 0.5
+    low = mean - (mean - interval["ci95_low"]) * widen
+    high = mean + (interval["ci95_high"] - mean) * widen
+    return max(0.0, low), min(top, high)
+
+
+# A short evaluation on the first of the card's seeds must score inside the card's interval
+# widened for its fewer episodes (`widened_band`, 3 standard errors; the upper ends are the
+# metrics' maxima, so a change that only reshuffles the rollouts, a new sampling stream say,
+# falls out about 1 time in 700, and a policy that no longer works does not reach the band).
+# Each band against the card's largest evaluation; measured by this test on the shipped
+# models (2026-12-21):
+# - pusht, final coverage over 20 episodes, from the 500-episode 0.821 (0.793 .. 0.849):
+#   band 0.610 .. 1; measured 0.944. The 25 runs of 20 in the card's 500 episodes: 0.693 .. 0.951.
+# - blockpush, p2 over 20 episodes, from 0.76 (0.67 .. 0.83) over 100: band 0.444 .. 1;
+#   measured 0.80. The 5 runs of 20 in the card's 100 episodes: 0.60 .. 0.80.
+# - kitchen, tasks done of 4 over 10 episodes, from 3.13 (2.92 .. 3.34) over 100: band
+#   2.115 .. 4; measured 2.6. The 10 runs of 10 in the card's 100 episodes: 2.6 .. 3.8.
+CLOSED_LOOP = {
+    "pusht": ("final_coverage", 20, 1.0),
+    "blockpush": ("p2", 20, 1.0),
+    "kitchen": ("tasks_mean", 10, 4.0),
+}
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["pusht", "blockpush", pytest.param("kitchen", marks=pytest.mark.slow)],
+)
+def test_zoo_model_closed_loop_stays_in_its_band(
+    name: str, cli, tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import torch
+
+    metric, episodes, top = CLOSED_LOOP[name]
+    card = json.loads((shipped(name) / "card.json").read_text())
+    reference = max(card["evaluations"], key=lambda e: e["episodes"])
+    low, high = widened_band(reference[metric], episodes, top)
+    monkeypatch.chdir(tmp_path)  # the evaluation is written to ./eval/zoo-NAME/
+    # One torch thread: the same figures, and on a 2-core machine shared with other work
+    # several times faster than two threads contending with it.
+    seeds = ["--episodes", episodes, "--seed", reference["seed0"]]
+    threads = torch.get_num_threads()
+    try:
+        result = cli(
+            "eval", "--policy", f"zoo:{name}", *seeds, "--dtype", "float64", "--no-plots",
+            "--json", "--threads", 1,
+        )  # fmt: skip
+    finally:
+        torch.set_num_threads(threads)
+    assert result.code == 0, result.stderr
+    value = json.loads(result.stdout)[metric]["mean"]
+    assert low <= value <= high, f"zoo:{name} {metric} {value:.3f} outside {low:.3f} .. {high:.3f}"
