@@ -83,7 +83,7 @@ def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
 
 @pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen"])
 def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
-    from vqbet_cli.zoo_verify import verify_model
+    from vqbet_cli.artifacts.zoo_verify import verify_model
 
     checks = verify_model(shipped(name))
     assert {check.folder for check in checks} >= {"tokenizer", "policy", "card.json", "eval"}

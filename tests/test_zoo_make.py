@@ -172,8 +172,8 @@ def test_a_tiny_model_made_like_the_zoo_has_a_card_of_what_was_made(tmp_path: Pa
     import numpy as np
 
     import vqbet_cli
+    from vqbet_cli.artifacts.zoo_verify import verify_model
     from vqbet_cli.envs import make_env
-    from vqbet_cli.zoo_verify import verify_model
 
     (tmp_path / "tiny.yaml").write_text(tiny_blockpush_config())
     commands = [

@@ -8,11 +8,11 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from vqbet_cli.artifacts.zoo_verify import CARD
 from vqbet_cli.cli.common import out, print_json
-from vqbet_cli.zoo_verify import CARD
 
 if TYPE_CHECKING:
-    from vqbet_cli.zoo_verify import FolderCheck
+    from vqbet_cli.artifacts.zoo_verify import FolderCheck
 
 app = typer.Typer(
     help="Trained models shipped with the package; use one anywhere a policy is taken as "
@@ -93,7 +93,7 @@ def add(
     ),
 ) -> None:
     from vqbet_cli.artifacts.policy import parse_checkpoint
-    from vqbet_cli.zoo_export import export_run
+    from vqbet_cli.artifacts.zoo_export import export_run
 
     export_run(
         run,
@@ -149,8 +149,8 @@ def verify(
     name: str = typer.Argument(None, help="Model name (default: every model).", show_default=False),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
+    from vqbet_cli.artifacts.zoo_verify import model_folders, verify_model
     from vqbet_cli.errors import ArtifactError, UnknownNameError
-    from vqbet_cli.zoo_verify import model_folders, verify_model
 
     models = model_folders()
     if name is not None:
