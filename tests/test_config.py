@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from vqbet_cli.config import RunConfig, from_dict
+from vqbet_cli.config import DiffusionConfig, RunConfig, from_dict
 from vqbet_cli.errors import UsageError
-from vqbet_cli.models.baselines.diffusion import DiffusionConfig
 from vqbet_cli.models.policy import SamplingConfig
 
 
@@ -26,6 +25,9 @@ def _load(data: dict) -> RunConfig:
         ({"train": {"steps": True}}, "TrainConfig.steps must be an integer"),
         ({"policy": {"offset_codes": 3}}, "VQBeTConfig.offset_codes must be a string"),
         ({"policy": 5}, "RunConfig.policy must be a mapping"),
+        ({"diffusion": {"hidden": "wide"}}, "DiffusionConfig.hidden must be an integer"),
+        ({"diffusion": {"width": 64}}, "unknown DiffusionConfig field"),
+        ({"diffusion": []}, "RunConfig.diffusion must be a mapping"),
     ],
 )
 def test_a_value_of_the_wrong_type_names_its_field(data: dict, message: str) -> None:
@@ -78,3 +80,41 @@ def test_optional_fields_take_none_or_their_type() -> None:
         from_dict(SamplingConfig, {"action_horizon": "four"})
     with pytest.raises(UsageError, match="DiffusionConfig.hidden must be an integer"):
         from_dict(DiffusionConfig, {"hidden": "wide"})
+
+
+def test_every_method_config_is_a_typed_section_of_the_run_config() -> None:
+    from vqbet_cli.models.methods import METHODS
+
+    cfg = RunConfig()
+    for method in METHODS.values():
+        assert isinstance(getattr(cfg, method.section), method.config_class), method.name
+
+
+def test_a_diffusion_section_loads_typed_and_its_method_sets_the_backbone() -> None:
+    from vqbet_cli.models.methods import get_method
+
+    # A run config saved before the section was typed: empty, or the fields set.
+    assert _load({"diffusion": {}}).diffusion == DiffusionConfig()
+    cfg = _load({"method": "diffusion-t", "diffusion": {"hidden": 64, "n_head": 2}})
+    assert cfg.diffusion.hidden == 64 and cfg.diffusion.backbone == "conv"
+    mcfg = get_method("diffusion-t").config(cfg)
+    assert mcfg.backbone == "transformer" and mcfg.hidden == 64
+    assert get_method("diffusion-c").config(cfg).backbone == "conv"
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"backbone": "mlp"}, "DiffusionConfig.backbone must be one of conv, transformer"),
+        ({"scheduler": "euler"}, "DiffusionConfig.scheduler must be one of ddim, ddpm"),
+        ({"beta_schedule": "cosine"}, "DiffusionConfig.beta_schedule must be one of"),
+        ({"inference_steps": 200}, "inference_steps must be <= train_steps"),
+        ({"hidden": 60}, "hidden must be a multiple of groups"),
+        ({"kernel": 4}, "kernel must be odd"),
+        ({"chunk": 0}, "DiffusionConfig.chunk must be >= 1"),
+        ({"dropout": 1.0}, "DiffusionConfig.dropout"),
+    ],
+)
+def test_a_diffusion_value_out_of_range_is_refused(fields: dict, message: str) -> None:
+    with pytest.raises(UsageError, match=message):
+        DiffusionConfig(**fields).validate()

@@ -1,7 +1,7 @@
 # BlockPush comparison base: the shipped recipe (src/vqbet_cli/recipes/blockpush.yaml, as
 # trained in runs/bp-n003) plus each baseline's section sized for BlockPush. Used as
 #   vqbet train --stage all --config benchmarks/configs/blockpush_compare.yaml --run runs/bp-cmp
-#   python benchmarks/compare_methods.py --run runs/bp-cmp --methods bc,bet,diffusion-t,diffusion-c
+#   vqbet ablate --run runs/bp-cmp --methods bc,bet,diffusion-t,diffusion-c --seeds 1 --episodes 100
 data: runs/data/blockpush-n003.zarr
 tokenizer:
   chunk: 1

@@ -14,14 +14,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
 from vqbet_cli.errors import UsageError
 
 T = TypeVar("T")
 
 OFFSET_CODES = ("sampled", "true")
 PRECISIONS = ("fp32", "bf16")  # of policy training
+DIFFUSION_BACKBONES = ("conv", "transformer")
+DIFFUSION_SCHEDULERS = ("ddim", "ddpm")
+BETA_SCHEDULES = ("squaredcos", "linear")  # of the diffusion noise
 
 
 @dataclass
@@ -94,8 +95,7 @@ class VQBeTConfig:
         _positive(self, "obs_window", "n_layer", "n_head", "n_embd", "head_hidden")
         if self.n_embd % self.n_head:
             raise UsageError("n_embd must be a multiple of n_head")
-        if self.offset_codes not in OFFSET_CODES:
-            raise UsageError(f"offset_codes must be one of {', '.join(OFFSET_CODES)}")
+        _choice(self, "offset_codes", OFFSET_CODES)
         _dropout(self)
         _non_negative(self, "beta", "primary_weight", "offset_weight", "focal_gamma")
 
@@ -202,12 +202,72 @@ class BeTConfig:
 
 
 @dataclass
+class DiffusionConfig:
+    """Diffusion Policy baseline (Chi et al. 2023): an action chunk denoised, conditioned on
+    the observation window. The method's name (diffusion-c, diffusion-t) sets `backbone`."""
+
+    obs_window: int = 2
+    chunk: int = 8  # predicted action chunk length n
+    backbone: str = "conv"  # "conv" (FiLM temporal U-Net) or "transformer" (cross-attention)
+    train_steps: int = 100  # diffusion steps of training (DDPM)
+    inference_steps: int = 10  # DDIM steps at inference (DDPM always uses all train_steps)
+    scheduler: str = "ddim"  # "ddim" (deterministic, eta = 0) or "ddpm" (ancestral)
+    hidden: int = 256  # channels of the U-Net / width of the transformer
+    beta_schedule: str = "squaredcos"  # or "linear" (beta_start .. beta_end)
+    beta_start: float = 1e-4
+    beta_end: float = 0.02
+    # Predicted clean chunks are clipped to +-clip_sample (normalised units); 0 = no clipping.
+    # Actions are standardised (not scaled to [-1, 1] as in the paper), hence a wide bound.
+    clip_sample: float = 5.0
+    # conv: U-Net levels (the chunk is halved between levels), kernel size, norm groups.
+    levels: int = 2
+    kernel: int = 5
+    groups: int = 8
+    # transformer: decoder layers and attention heads.
+    n_layer: int = 4
+    n_head: int = 4
+    dropout: float = 0.0
+    # Training keeps a moving average of the weights and saves that (Chi et al.: power
+    # 0.75, at most 0.9999; train/average.py). 0 trains and saves the raw weights.
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+
+    def validate(self) -> None:
+        _choice(self, "backbone", DIFFUSION_BACKBONES)
+        _choice(self, "scheduler", DIFFUSION_SCHEDULERS)
+        _choice(self, "beta_schedule", BETA_SCHEDULES)
+        _positive(self, "obs_window", "chunk", "train_steps", "inference_steps", "hidden")
+        if self.inference_steps > self.train_steps:
+            raise UsageError("DiffusionConfig.inference_steps must be <= train_steps")
+        if not 0 < self.beta_start <= self.beta_end < 1:
+            raise UsageError("DiffusionConfig needs 0 < beta_start <= beta_end < 1")
+        if self.clip_sample < 0:
+            raise UsageError("DiffusionConfig.clip_sample must be >= 0 (0 = no clipping)")
+        _dropout(self)
+        if not self.ema_power >= 0 or not 0 <= self.ema_max_decay < 1:
+            raise UsageError("DiffusionConfig needs ema_power >= 0 and ema_max_decay in [0, 1)")
+        if self.backbone == "conv":
+            _positive(self, "levels", "kernel", "groups")
+            if self.kernel % 2 == 0:
+                raise UsageError("DiffusionConfig.kernel must be odd")
+            if self.hidden % self.groups:
+                raise UsageError("DiffusionConfig.hidden must be a multiple of groups")
+        else:
+            _positive(self, "n_layer", "n_head")
+            if self.hidden % self.n_head:
+                raise UsageError("DiffusionConfig.hidden must be a multiple of n_head")
+            if self.hidden % 2:
+                raise UsageError("DiffusionConfig.hidden must be even")
+
+
+@dataclass
 class RunConfig:
     """Everything a run was made with.
 
-    `method` picks the policy (vqbet, bc, bet, diffusion-c, diffusion-t); each baseline
-    reads its own section. `diffusion` stays a mapping here: its config class lives with
-    its model and checks it when the method is built.
+    `method` picks the policy (a name of `vqbet_cli.models.methods`); each method reads
+    its own section: VQ-BeT `policy` (and `tokenizer`), the baselines `bc`, `bet` and
+    `diffusion`. The diffusion section's values are checked by the method that reads it,
+    once its name has set the backbone.
     """
 
     data: str = ""
@@ -217,7 +277,7 @@ class RunConfig:
     method: str = "vqbet"
     bc: BCConfig = field(default_factory=BCConfig)
     bet: BeTConfig = field(default_factory=BeTConfig)
-    diffusion: dict[str, Any] = field(default_factory=dict)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     # Share of the data's episodes the run trains on (a random subset fixed by train.seed),
     # for data-efficiency studies (`vqbet ablate --data-fraction`).
     data_fraction: float = 1.0
@@ -234,8 +294,6 @@ class RunConfig:
         self.bc.validate()
         self.bet.validate()
         get_method(self.method)  # an unknown name is refused, listing the known ones
-        if not isinstance(self.diffusion, dict):
-            raise UsageError("the diffusion section must be a mapping")
 
 
 def _positive(cfg: object, *names: str) -> None:
@@ -256,6 +314,14 @@ def _rate(cfg: object, *names: str) -> None:
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value > 0):
             raise UsageError(f"{type(cfg).__name__}.{name} must be a finite number > 0")
+
+
+def _choice(cfg: object, name: str, options: tuple[str, ...]) -> None:
+    value = getattr(cfg, name)
+    if value not in options:
+        raise UsageError(
+            f"{type(cfg).__name__}.{name} must be one of {', '.join(options)}, not {value!r}"
+        )
 
 
 def _dropout(cfg: object) -> None:
@@ -325,6 +391,8 @@ def _typed(label: str, hint: Any, value: Any) -> Any:
 
 
 def load_yaml(path: Path) -> dict[str, Any]:
+    import yaml  # here: the command line's help texts read the configs' classes, not YAML
+
     try:
         data = yaml.safe_load(Path(path).read_text())
     except FileNotFoundError as exc:
@@ -337,4 +405,6 @@ def load_yaml(path: Path) -> dict[str, Any]:
 
 
 def dump_yaml(data: dict[str, Any]) -> str:
+    import yaml
+
     return yaml.safe_dump(data, sort_keys=False)

@@ -66,3 +66,14 @@ def test_the_table_file_says_what_its_intervals_are_over(tmp_path: Path) -> None
     text = (tmp_path / TABLE_MD).read_text()
     assert "Intervals: over the evaluation episodes" in text
     assert "| variant | p2 (95% CI over episodes) |" in text
+
+
+def test_ranking_orders_by_the_main_metric_and_keeps_ties_in_study_order() -> None:
+    from vqbet_cli.ablate.summary import ranking
+
+    arms = [_arm("base", 0, 40, 1.0), _arm("bc", 0, 70, 0.5), _arm("bet", 0, 40, 1.5)]
+    assert ranking(aggregate(arms, ["base", "bc", "bet"])) == ["bc", "base", "bet"]
+    # A variant without a value goes last, even below a value of 0.
+    none = {**_arm("bet", 0, 0, 0.0), "metrics": {"p2": None, "entropy_bits": 0.0}}
+    missing = [_arm("base", 0, 0, 1.0), arms[1], none]
+    assert ranking(aggregate(missing, ["base", "bc", "bet"])) == ["bc", "base", "bet"]

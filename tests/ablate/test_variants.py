@@ -57,3 +57,19 @@ def test_method_variants_train_each_other_method_on_the_base_config() -> None:
         method_variants(base, ["vqbet"])
     with pytest.raises(UsageError, match="unknown"):
         method_variants(base, ["gpt5"])
+
+
+def test_methods_are_read_from_the_registry() -> None:
+    from vqbet_cli.ablate.variants import method_variants, parse_methods
+    from vqbet_cli.models.methods import method_names
+
+    assert parse_methods(" bc, bet ,") == ["bc", "bet"]
+    assert parse_methods("all") == method_names()
+    base = RunConfig(data="d.zarr")
+    # `all` compares every other method with the base's.
+    names = [v.name for v in method_variants(base, parse_methods("all"))]
+    assert names == ["base", *(m for m in method_names() if m != base.method)]
+    with pytest.raises(UsageError, match="unknown method 'gpt5'"):
+        parse_methods("bc,gpt5")
+    with pytest.raises(UsageError, match="twice"):
+        parse_methods("bc,bc")

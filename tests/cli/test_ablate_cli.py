@@ -49,7 +49,8 @@ def test_ablate_trains_each_variant_and_writes_its_table(cli, base_run: Path) ->
     assert stamps == {p: p.stat().st_mtime_ns for p in folder.glob("arms/*/result.json")}
 
 
-def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path) -> None:
+def test_ablate_refuses_bad_requests_in_one_line(cli, base_run: Path, run_queue) -> None:
+    run_queue(1)  # no note on busy cores before the one-line errors
     for args, message in (
         ([], "name at least one variant"),
         (["--beta", "0.1"], "already has beta 0.1"),
@@ -104,3 +105,55 @@ def test_a_run_trained_elsewhere_finds_its_data_from_any_folder(
     from vqbet_cli import load_policy
 
     assert Path(load_policy(base).info["data"]).resolve() == (tmp_path / "demos.zarr").resolve()
+
+
+def test_methods_are_trained_alike_evaluated_alike_and_ranked(cli, base_run: Path) -> None:
+    from vqbet_cli.artifacts.runs import load_run_config
+
+    args = ["ablate", "--methods", "vqbet,bc", "--seeds", "1", "--episodes", "2"]
+    args += ["--device", "cpu"]
+    result = cli(*args, "--json")
+    assert result.code == 0, result.stderr
+    folder = base_run / "comparisons" / "bc_s1_n12_e2"  # the base's own method is the base
+    assert {"plan.json", "results.json", "table.md", "bars.png"} <= {
+        p.name for p in folder.iterdir()
+    }
+    summary = json.loads(result.stdout)
+    assert list(summary["variants"]) == ["base", "bc"]
+    order = summary["rank_by_p2"]
+    assert sorted(order) == ["base", "bc"]
+    means = [summary["variants"][name]["p2"]["mean"] for name in order]
+    assert means == sorted(means, reverse=True)
+    results = json.loads((folder / "results.json").read_text())
+    assert results["summary"]["rank_by_p2"] == order
+    arms = {a["variant"]: a for a in results["arms"]}
+    assert arms["base"]["source"] == str(base_run) and not arms["base"]["trained_here"]
+    arm = load_run_config(folder / "arms" / "bc-s0")
+    assert (arm.method, arm.train.steps, arm.train.seed) == ("bc", 12, 0)
+    assert arms["bc"]["trained_here"] and not (folder / "arms" / "bc-s0" / "tokenizer").exists()
+    # The same episodes for every method.
+    for name in ("base", "bc"):
+        assert (arms[name]["summary"]["seed0"], arms[name]["summary"]["episodes"]) == (100000, 2)
+    assert (folder / "table.md").read_text().startswith(f"# Methods compared with {base_run}")
+    # The table form; the same command again trains nothing.
+    again = cli(*args)
+    assert again.code == 0, again.stderr
+    assert "training" not in again.stderr
+    assert f"ranked by p2: {', '.join(order)}" in again.stdout
+
+
+def test_methods_refuse_variants_and_unknown_names_in_one_line(
+    cli, base_run: Path, run_queue
+) -> None:
+    run_queue(1)  # no note on busy cores before the one-line errors
+    for args, message in (
+        (["--methods", "bc", "--beta", "1"], "--methods compares methods; --beta varies VQ-BeT"),
+        (["--methods", "gpt5"], "unknown method 'gpt5'"),
+        (["--methods", "vqbet"], "name at least one method besides the base's"),
+        (["--methods", "bc,bc"], "names a method twice"),
+    ):
+        result = cli("ablate", "--run", base_run, *args)
+        assert result.code == 2, result.stderr
+        (line,) = result.stderr.strip().splitlines()
+        assert message in line
+    assert not (base_run / "comparisons").exists()

@@ -57,6 +57,13 @@ def test_benchmark_refuses_unknown_methods(cli) -> None:
     assert len(result.stderr.strip().splitlines()) == 1
 
 
+def test_benchmark_measures_every_method_of_the_registry_by_default(cli) -> None:
+    from vqbet_cli.models.methods import method_names
+
+    text = " ".join(cli("benchmark", "--help").stdout.replace("│", " ").split())
+    assert f"[default: {','.join(method_names())}]" in text
+
+
 def test_benchmark_refuses_an_unknown_training_precision(cli) -> None:
     result = cli("benchmark", "--policy", "zoo:blockpush", "--precision", "fp8")
     assert result.code != 0

@@ -9,8 +9,11 @@ import pytest
 
 
 @pytest.fixture
-def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_queue) -> Path:
     monkeypatch.chdir(tmp_path)
+    # An idle machine: on a loaded one, the note on busy cores comes before the one-line
+    # errors these tests check.
+    run_queue(1)
     return tmp_path
 
 
@@ -132,3 +135,79 @@ def test_the_command_line_default_dtype_is_the_library_default() -> None:
     from vqbet_cli.models.policy import DEFAULT_INFERENCE_DTYPE
 
     assert DEFAULT_DTYPE == DEFAULT_INFERENCE_DTYPE
+
+
+@pytest.fixture
+def tiny_run(cli, in_tmp: Path, tiny_data: Path, tiny_config: Path, monkeypatch):
+    """A tiny PushT run (checkpoints at steps 10 and 20), its episodes cut short."""
+    from tests.train.test_eval_every import use_short_pusht
+
+    use_short_pusht(monkeypatch)
+    args = ["--data", tiny_data, "--run", "runs/tiny", "--config", tiny_config, "--device", "cpu"]
+    result = cli("train", *args)
+    assert result.code == 0, result.stderr
+    return Path("runs/tiny")
+
+
+def test_eval_checkpoint_all_ranks_every_kept_checkpoint_on_the_same_seeds(
+    cli, tiny_run: Path
+) -> None:
+    import shutil
+
+    from vqbet_cli.artifacts.policy import save_checkpoint_policy
+
+    # A best policy (step 10) whose checkpoint is no longer kept is compared too.
+    save_checkpoint_policy(tiny_run, 10, tiny_run / "policy" / "best")
+    shutil.rmtree(tiny_run / "policy" / "checkpoints" / "step_0000010")
+    args = ["--run", tiny_run, "--checkpoint", "all", "--env", "pusht", "--episodes", "2"]
+    result = cli("eval", *args, "--seed", "200000", "--no-plots", "--json")
+    assert result.code == 0, result.stderr
+    sweep = json.loads(result.stdout)
+    assert (sweep["env"], sweep["metric"], sweep["episodes"], sweep["seed0"]) == (
+        "pusht",
+        "final_coverage",
+        2,
+        200000,
+    )
+    rows = sweep["checkpoints"]
+    assert sorted(str(r["checkpoint"]) for r in rows) == ["20", "best"]
+    assert {r["checkpoint"]: r["step"] for r in rows} == {20: 20, "best": 10}
+    values = [r["final_coverage"] for r in rows]
+    assert values == sorted(values, reverse=True)  # ranked, highest first
+    assert (sweep["best_checkpoint"], sweep["final_coverage"]) == (
+        rows[0]["checkpoint"],
+        rows[0]["final_coverage"],
+    )
+    for row in rows:
+        # Each checkpoint's evaluation is written as `--checkpoint STEP` writes it.
+        folder = Path(row["eval"])
+        assert folder.parent == tiny_run / "eval"
+        assert folder.name.startswith(f"pusht-step{row['checkpoint']}-seed200000-n2-")
+        metrics = json.loads((folder / "metrics.json").read_text())
+        assert metrics["final_coverage"]["mean"] == row["final_coverage"]
+        assert row["ci95"] == [
+            metrics["final_coverage"]["ci95_low"],
+            metrics["final_coverage"]["ci95_high"],
+        ]
+        assert metrics["success_rate"]["mean"] == row["success_rate"]
+        assert (folder / "report.md").exists() and metrics["latency_ms_p50"] > 0
+        assert [e["seed"] for e in metrics["per_episode"]] == [200000, 200001]
+    # The same numbers as evaluating one checkpoint on its own.
+    one = ["--run", tiny_run, "--checkpoint", "20", "--episodes", "2", "--seed", "200000"]
+    alone = cli("eval", *one, "--no-plots", "--json")
+    assert alone.code == 0, alone.stderr
+    by_checkpoint = {r["checkpoint"]: r for r in rows}
+    assert json.loads(alone.stdout)["final_coverage"]["mean"] == by_checkpoint[20]["final_coverage"]
+    # The table form names the ranking and the best.
+    table = cli("eval", *args, "--seed", "200000", "--no-plots")
+    assert table.code == 0, table.stderr
+    assert "checkpoints ranked by final_coverage" in table.stdout
+    assert f"best: checkpoint {sweep['best_checkpoint']}" in table.stdout
+
+
+def test_eval_checkpoint_all_needs_a_run(cli, in_tmp: Path) -> None:
+    result = cli("eval", "--policy", "zoo:pusht", "--checkpoint", "all", "--episodes", "1")
+    assert result.code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert "--checkpoint all takes the checkpoints of a --run" in line
+    assert not (in_tmp / "eval").exists()

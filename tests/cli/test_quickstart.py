@@ -4,6 +4,7 @@ docs/results.md); and `vqbet data collect` on BlockPush from the command line.""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -32,9 +33,28 @@ def test_quickstart_writes_every_artefact_and_the_table(cli, tmp_path: Path, tin
     assert sum(summary["demo_mode_counts"]) == 8  # the oracle succeeds in every demo
     assert 0.0 <= summary["p2"]["mean"] <= summary["p1"]["mean"] <= 1.0
     assert sum(summary["policy_mode_counts"]) == round(summary["p2"]["mean"] * 3)
-    for key in ("data", "run", "eval"):
+    for key in ("data", "run", "eval", "report"):
         assert Path(summary[key]).exists()
     assert (dest / "run" / "policy" / "manifest.json").exists()
+    # The evaluation is written as `vqbet eval` writes it, the demos as its data, and the
+    # output says where the report is.
+    folder = Path(summary["report"]).parent
+    assert folder == Path(summary["eval"]).parent and folder.parent == dest / "run" / "eval"
+    assert re.fullmatch(r"blockpush-seed100000-n3-\d{8}-\d{6}", folder.name)
+    assert {p.name for p in folder.iterdir()} == {
+        "metrics.json",
+        "report.md",
+        "trajectories.png",
+        "data_vs_policy.png",
+        "scores.png",
+    }
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert sum(metrics["data_outcomes"].values()) == 8 and metrics["data"] == summary["data"]
+    assert metrics["mode_counts"] == summary["policy_mode_counts"]
+    assert metrics["latency_ms_p50"] > 0 and metrics["command"].startswith("vqbet")
+    report = (folder / "report.md").read_text()
+    assert "![trajectories](trajectories.png)" in report and metrics["policy_hash"] in report
+    assert str(folder / "report.md") in result.stdout
     # A second quickstart into the same folder needs --force and changes nothing without it.
     before = (dest / "summary.json").read_text()
     again = cli("quickstart", "--out", dest, "--workers", "1")

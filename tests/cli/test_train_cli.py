@@ -354,6 +354,15 @@ def test_unknown_method_and_a_tokenizer_stage_without_tokenizer_are_usage_errors
     assert not run.exists()
 
 
+def test_the_help_names_every_method_of_the_registry(cli) -> None:
+    from vqbet_cli.models.methods import method_names
+
+    text = " ".join(cli("train", "--help").stdout.split())
+    baselines = [name for name in method_names() if name != "vqbet"]
+    assert f"--method {'|'.join(baselines)} trains a baseline" in text
+    assert ", ".join(method_names()) in text
+
+
 def test_a_recipe_chooses_the_baseline_and_the_method_option_overrides_it(
     cli, tmp_path: Path, tiny
 ) -> None:

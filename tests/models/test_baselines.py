@@ -15,8 +15,7 @@ from tests.train.conftest import make_store
 from vqbet_cli.artifacts.loader import load_policy
 from vqbet_cli.config import BCConfig, BeTConfig, RunConfig
 from vqbet_cli.data.demonstrations import load_demonstrations, policy_indices, step_windows
-from vqbet_cli.errors import NotAvailableError
-from vqbet_cli.models.baselines.bet import kmeans
+from vqbet_cli.errors import DataError, NotAvailableError
 from vqbet_cli.models.methods import DIFFUSION_MODULE, FitData, get_method
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.train.stages import fit_data
@@ -139,15 +138,6 @@ def test_bet_bins_are_the_kmeans_centres_of_the_normalised_chunks(store: Path) -
     torch.testing.assert_close(again.centres, model.centres, atol=0, rtol=0)
 
 
-def test_kmeans_finds_separated_clusters() -> None:
-    rng = np.random.default_rng(1)
-    truth = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
-    points = np.concatenate([c + rng.normal(0, 0.1, (50, 2)) for c in truth])
-    centres = kmeans(points, 3, 100, seed=0)
-    order = np.argsort(centres[:, 0] + 2 * centres[:, 1])
-    np.testing.assert_allclose(centres[order], truth, atol=0.1)
-
-
 def test_bet_draws_its_bin_from_the_rows_uniform(store: Path) -> None:
     fit, obs, _ = _batch(store, "bet")
     model = get_method("bet").build(SMALL["bet"], 20, 2, fit, None).eval()
@@ -201,13 +191,13 @@ def test_a_missing_diffusion_module_is_a_clear_refusal(monkeypatch: pytest.Monke
     assert not method.needs_tokenizer and method.section == "diffusion"
     with pytest.raises(NotAvailableError, match="--method diffusion-t: the diffusion policy"):
         method.config(RunConfig())
+    # Its config class is the run config's section, there all the same.
+    with pytest.raises(NotAvailableError, match="--method diffusion-t: the diffusion policy"):
+        method.build(method.from_run(RunConfig()), 20, 2, None, None)
 
 
-def test_kmeans_takes_repeated_points() -> None:
-    # Repeated rows (a robot at rest repeats its chunk) round some distances below zero.
-    rng = np.random.default_rng(1)
-    points = np.repeat(rng.normal(0, 1, (50, 10)) * rng.uniform(0.1, 10), 5, axis=0)
-    centres = kmeans(points, 24, 100, seed=0)
-    assert centres.shape == (24, 10) and np.isfinite(centres).all()
-    # No two bins coincide.
-    assert len(np.unique(centres, axis=0)) == 24
+def test_bet_needs_as_many_training_chunks_as_bins() -> None:
+    chunks = np.random.default_rng(0).normal(size=(3, 2, 2))
+    fit = FitData(np.ones((3, 20)), chunks[:, 0], chunks)
+    with pytest.raises(DataError, match="BeT needs at least 4 training chunks for 4 bins, got 3"):
+        get_method("bet").build(SMALL["bet"], 20, 2, fit, None)

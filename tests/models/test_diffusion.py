@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from tests.models.graph_check import graph_and_eager_actions
+from vqbet_cli.config import DiffusionConfig
 from vqbet_cli.errors import UsageError
-from vqbet_cli.models.baselines.diffusion import DiffusionConfig, DiffusionPolicy
+from vqbet_cli.models.baselines.diffusion import DiffusionPolicy
 from vqbet_cli.models.baselines.schedulers import NoiseSchedule, make_betas
 from vqbet_cli.models.normalize import Normalizer
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import torch
 
-from vqbet_cli.models.rvq import EMACodebook, ResidualVQ, kmeans
+from vqbet_cli.models.rvq import EMACodebook, ResidualVQ
 
 
 def test_decoding_the_chosen_codes_gives_the_quantised_output() -> None:
@@ -65,9 +65,12 @@ def test_kmeans_init_puts_codes_on_the_clusters() -> None:
     g = torch.Generator().manual_seed(0)
     centres = torch.tensor([[0.0, 0.0], [5.0, 5.0], [-5.0, 5.0]])
     x = torch.cat([c + 0.1 * torch.randn(50, 2, generator=g) for c in centres])
-    found = kmeans(x, 3, generator=g)
-    distance = torch.cdist(centres, found).min(dim=1).values
-    assert (distance < 0.2).all()
+    book = EMACodebook(codebook_size=3, dim=2)
+    assert not bool(book.initialised)
+    book.init_from(x, g)
+    distance = torch.cdist(centres, book.embed).min(dim=1).values
+    assert (distance < 0.2).all() and bool(book.initialised)
+    assert book.embed.dtype == torch.float32
 
 
 def test_straight_through_gradient_reaches_the_encoder_output() -> None:

@@ -250,3 +250,18 @@ def test_the_watchdog_guards_only_while_armed() -> None:
         watchdog.arm()
         time.sleep(0.2)
         assert fired and watchdog.fired
+
+
+def test_a_rehearsal_summarises_its_episodes_as_eval_does(tmp_path: Path) -> None:
+    from vqbet_cli.evaluate.rollouts import summarise
+    from vqbet_cli.robots.drivers import make_robot
+
+    robot = make_robot("sim:blockpush")
+    config = LoopConfig(hz=200.0, watchdog_s=5.0, episodes=2, seed=300, max_steps=4)
+    with robot:
+        summary = run_deployment(robot, FakePolicy(lambda i: (0.0, 0.0)), config)
+    metrics = summary.as_dict()["env_metrics"]
+    assert metrics == summarise("blockpush", [300, 301], robot.outcomes)
+    # eval's metrics: the common ones, the outcome distribution, then the environment's.
+    assert (metrics["episodes"], metrics["seed0"], metrics["mean_steps"]) == (2, 300, 4.0)
+    assert {"success_rate", "outcomes", "entropy_bits", "p1", "p2", "mode_counts"} <= set(metrics)

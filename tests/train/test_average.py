@@ -101,6 +101,6 @@ def test_without_the_average_the_raw_weights_ship(tmp_path: Path) -> None:
     assert all(torch.equal(saved[k], raw[k]) for k in saved)
     # Its checkpoints cannot be resumed by a config that keeps an average.
     averaging = build_config(run, cfg.data, None, {})
-    averaging.diffusion["ema_power"] = 0.75
+    averaging.diffusion.ema_power = 0.75
     with pytest.raises(ArtifactError, match="no weight average"):
         train_policy(run, averaging, resume=True)

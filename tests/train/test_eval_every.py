@@ -20,6 +20,8 @@ from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import RunConfig
 from vqbet_cli.envs.pusht.env import PushTEnv
 from vqbet_cli.errors import ArtifactError, UsageError
+from vqbet_cli.evaluate import run as evaluate_run
+from vqbet_cli.evaluate.rollouts import Episode
 from vqbet_cli.train import evaluation
 from vqbet_cli.train.stages import train_policy, train_tokenizer
 
@@ -82,12 +84,14 @@ def _scripted(monkeypatch: pytest.MonkeyPatch, values: dict[int, float]) -> list
     evaluated, in order."""
     evaluated: list[int] = []
 
-    def run_episodes(policy: Any, env: str, seeds: list[int], **_: Any) -> list[int]:
+    def run_episodes(policy: Any, env: str, seeds: list[int], **_: Any) -> list[Episode]:
         evaluated.append(policy.info["checkpoint"])
-        return [policy.info["checkpoint"]]
+        return [Episode(seed, final_info={"step": policy.info["checkpoint"]}) for seed in seeds]
 
-    def summarise(env: str, seeds: list[int], episodes: list[int]) -> dict[str, Any]:
-        value = values[episodes[0]]
+    def summarise(
+        env: str, seeds: list[int], episodes: list[Episode], data_labels: Any = None
+    ) -> dict[str, Any]:
+        value = values[episodes[0].final_info["step"]]
         return {
             "env": env,
             "episodes": len(seeds),
@@ -98,8 +102,8 @@ def _scripted(monkeypatch: pytest.MonkeyPatch, values: dict[int, float]) -> list
             "mode_counts": [1, 2],
         }
 
-    monkeypatch.setattr(evaluation, "run_episodes", run_episodes)
-    monkeypatch.setattr(evaluation, "summarise", summarise)
+    monkeypatch.setattr(evaluate_run, "run_episodes", run_episodes)
+    monkeypatch.setattr(evaluate_run, "summarise", summarise)
     return evaluated
 
 
@@ -130,6 +134,7 @@ def test_evals_are_recorded_and_the_best_is_kept_as_a_policy(
     assert metrics["evals"] == {**summary, "evaluations": 4}
     assert json.loads((run / "policy/metrics.json").read_text())["evals"] == metrics["evals"]
     read_manifest(run / "policy", "policy")  # the final policy, evals.jsonl included
+    assert not (run / "eval").exists()  # the evaluations write nothing beside evals.jsonl
 
     # The best policy loads by name and is exactly that step's checkpoint.
     step_dir = run / f"policy/checkpoints/step_{best['step']:07d}"
@@ -161,7 +166,7 @@ def test_evaluating_does_not_change_training(
     # mode must not change training either.
     import random
 
-    real = evaluation.run_episodes
+    real = evaluate_run.run_episodes
 
     def noisy(policy: Any, env: str, seeds: list[int], **kwargs: Any) -> Any:
         torch.rand(3), np.random.rand(3), random.random()
@@ -176,7 +181,7 @@ def test_evaluating_does_not_change_training(
         real_init(self, run, m, **kwargs)
 
     model: Any = None
-    monkeypatch.setattr(evaluation, "run_episodes", noisy)
+    monkeypatch.setattr(evaluate_run, "run_episodes", noisy)
     monkeypatch.setattr(evaluation.PeriodicEvaluation, "__init__", init)
     noisy_run, noisy_cfg = _copy_run(base, tmp_path, tiny_data, tiny_config, "noisy", **EVAL)
     train_policy(noisy_run, noisy_cfg)
@@ -259,15 +264,15 @@ def test_ctrl_c_during_an_evaluation_leaves_valid_artefacts_and_resumes(
     train_policy(whole, whole_cfg)
 
     evaluated = _scripted(monkeypatch, values)
-    scripted = evaluation.run_episodes
+    scripted = evaluate_run.run_episodes
 
     def interrupted(policy: Any, env: str, seeds: list[int], **kwargs: Any) -> Any:
         if policy.info["checkpoint"] == 15:
-            monkeypatch.setattr(evaluation, "run_episodes", scripted)
+            monkeypatch.setattr(evaluate_run, "run_episodes", scripted)
             raise KeyboardInterrupt
         return scripted(policy, env, seeds, **kwargs)
 
-    monkeypatch.setattr(evaluation, "run_episodes", interrupted)
+    monkeypatch.setattr(evaluate_run, "run_episodes", interrupted)
     parts, parts_cfg = _copy_run(base, tmp_path, tiny_data, tiny_config, "parts", **EVAL)
     with pytest.raises(KeyboardInterrupt):
         train_policy(parts, parts_cfg)

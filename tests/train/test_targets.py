@@ -46,7 +46,7 @@ def test_a_loss_given_its_fixed_targets_equals_the_loss_that_computes_them(
     vqbet = tiny_vqbet(offset_codes="true")
     fit = fit_data(demos, np.arange(demos.n_episodes), 2)
     bet = get_method("bet").build(
-        get_method("bet").config_class()(
+        get_method("bet").config_class(
             obs_window=3, chunk=2, bins=4, n_layer=1, n_head=2, n_embd=16, head_hidden=16
         ),
         6,

@@ -274,7 +274,7 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     from vqbet_cli.artifacts.runs import load_run_config, locate_data
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
-    from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+    from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
     from vqbet_cli.models.policy import SamplingConfig
     from vqbet_cli.stats import metric_mean
     from vqbet_cli.train.evaluation import evaluation_env
@@ -291,8 +291,7 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
         sampling, **{k: v for k, v in variant.sampling.items() if v is not None}
     )
     policy = load_policy(source, device=study.device, sampling=sampling)
-    seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
-    summary = summarise(env, seeds, run_episodes(policy, env, seeds))
+    summary = evaluate_policy(policy, env, EvalOptions(study.episodes, study.eval_seed)).summary
     headline = {m: metric_mean(summary.get(m)) for m in get_spec(env).headline}
     training = {}
     metrics_path = source / "policy" / "metrics.json"

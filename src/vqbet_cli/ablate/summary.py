@@ -56,6 +56,20 @@ def aggregate(arms: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]
     return {"metrics": metrics, "variants": table, "interval_over": over}
 
 
+def ranking(summary: dict[str, Any]) -> list[str]:
+    """The variants by the main metric's mean (the first metric), highest first; a variant
+    without a value comes last, and ties keep the study's order."""
+    if not summary["metrics"]:
+        return list(summary["variants"])
+    main = summary["metrics"][0]
+
+    def key(name: str) -> float:
+        mean = summary["variants"][name][main]["mean"]
+        return -mean if math.isfinite(mean) else math.inf
+
+    return sorted(summary["variants"], key=key)
+
+
 def _episode_interval(arm: dict[str, Any], metric: str) -> dict[str, float]:
     """The 95% interval over episodes that the arm's evaluation reported for `metric`
     (none for a metric without one, such as entropy)."""

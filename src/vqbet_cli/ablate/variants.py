@@ -170,6 +170,25 @@ def tokenizer_key(cfg: RunConfig) -> str:
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
 
+# `--methods all`: every method of the registry besides the base's.
+ALL_METHODS = "all"
+
+
+def parse_methods(text: str) -> list[str]:
+    """The methods a comma-separated `--methods` names, in its order (`all`: every method
+    the registry knows); each name is checked against the registry."""
+    from vqbet_cli.models.methods import get_method, method_names
+
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if names == [ALL_METHODS]:
+        return method_names()
+    for name in names:
+        get_method(name)  # unknown names are refused, listing the known ones
+    if len(set(names)) < len(names):
+        raise UsageError(f"--methods names a method twice: {text}")
+    return names
+
+
 def method_variants(base: RunConfig, methods: list[str]) -> list[Variant]:
     """The base run's method first, then each other method trained on the same data with
     the same budget (each reads its own config section of the base's config)."""

@@ -115,7 +115,7 @@ def load_policy_model(
             )
         model = VQBeT(from_dict(VQBeTConfig, spec["policy"]), int(spec["obs_dim"]), tok)
     else:
-        mcfg = from_dict(method.config_class(), spec.get(method.section))
+        mcfg = from_dict(method.config_class, spec.get(method.section))
         model = method.build(mcfg, int(spec["obs_dim"]), int(spec["action_dim"]), None, None)
     try:
         model.load_state_dict(load_tensors(Path(folder) / "weights.safetensors"))

@@ -28,7 +28,19 @@ once every arm has a result (copy the arms/ folders together and run again). --a
 takes a run trained elsewhere with `vqbet train` as the arm it matches, refused unless it
 was trained exactly as that arm would be.
 
-Example: vqbet ablate --no-residual --beta 1"""
+--methods M1,M2 (names of `vqbet train --method`, or all) compares methods instead: each one
+is trained on the base run's data with the base's budget and seeds, its config from its own
+section of the base's config, and evaluated on the same episodes; the study goes to
+<base>/comparisons/<id>/ and ranks the methods by the environment's main metric. --only,
+--adopt, --seeds and the rest apply alike.
+
+Example: vqbet ablate --no-residual --beta 1
+
+Example: vqbet ablate --run runs/bp --methods bc,bet --seeds 1 --episodes 100"""
+
+
+# Where a base run keeps its studies: ablations of VQ-BeT, and comparisons of methods.
+ABLATIONS, COMPARISONS = "ablations", "comparisons"
 
 
 def register(app: typer.Typer) -> None:
@@ -48,6 +60,11 @@ def ablate(
     ),
     data_fraction: float = typer.Option(
         None, "--data-fraction", help="Train on this share of the episodes."
+    ),
+    methods: str = typer.Option(
+        None,
+        "--methods",
+        help="Compare these methods (comma-separated, as --method of train; or all) instead.",
     ),
     seeds: int = typer.Option(3, "--seeds", help="Training seeds per variant."),
     steps: int = typer.Option(None, "--steps", help="Policy training steps per arm."),
@@ -72,8 +89,8 @@ def ablate(
         run_study,
         study_id,
     )
-    from vqbet_cli.ablate.summary import aggregate, table_rows, write_outputs
-    from vqbet_cli.ablate.variants import variants_from_options
+    from vqbet_cli.ablate.summary import aggregate, ranking, table_rows, write_outputs
+    from vqbet_cli.ablate.variants import method_variants, parse_methods, variants_from_options
     from vqbet_cli.artifacts.runs import load_run_config, locate_data
     from vqbet_cli.cli.runopts import resolve_run
     from vqbet_cli.device import resolve_device
@@ -95,23 +112,34 @@ def ablate(
     # Kept as recorded where it resolves as is, so a resumed study keeps its tokenizer keys.
     if located != Path(base_cfg.data):
         base_cfg.data = str(located)
-    variants = variants_from_options(
-        base_cfg,
-        no_residual=no_residual,
-        beta=beta,
-        no_offset=no_offset,
-        chunk=chunk,
-        autoregressive=autoregressive,
-        codebook_size=codebook_size,
-        mask_dead_codes=mask_dead_codes,
-        data_fraction=data_fraction,
-    )
+    changes = {
+        "no_residual": no_residual,
+        "beta": beta,
+        "no_offset": no_offset,
+        "chunk": chunk,
+        "autoregressive": autoregressive,
+        "codebook_size": codebook_size,
+        "mask_dead_codes": mask_dead_codes,
+        "data_fraction": data_fraction,
+    }
+    if methods is not None:
+        given = [k for k, v in changes.items() if v not in (None, False)]
+        if given:
+            raise UsageError(
+                f"--methods compares methods; --{given[0].replace('_', '-')} varies VQ-BeT"
+                " in an ablation of its own"
+            )
+        variants = method_variants(base_cfg, parse_methods(methods))
+        kind, title = COMPARISONS, "Methods compared with"
+    else:
+        variants = variants_from_options(base_cfg, **changes)
+        kind, title = ABLATIONS, "Ablation of"
     budget = steps if steps is not None else base_cfg.train.steps
     study_name = name or study_id(variants, seeds, budget, episodes)
     study = Study(
         base=base,
         base_cfg=base_cfg,
-        folder=base / "ablations" / study_name,
+        folder=base / kind / study_name,
         variants=variants,
         seeds=[base_cfg.train.seed + i for i in range(seeds)],
         steps=budget,
@@ -133,15 +161,21 @@ def ablate(
             print_json({"complete": False, "arms_with_results": len(arms)})
         return
     summary = aggregate(arms, [v.name for v in variants])
-    written = write_outputs(study.folder, study.plan(), summary, arms, command_line())
+    order = None
+    if methods is not None and summary["metrics"]:
+        order = ranking(summary)
+        summary[f"rank_by_{summary['metrics'][0]}"] = order
+    written = write_outputs(study.folder, study.plan(), summary, arms, command_line(), title)
     if as_json:
         print_json(summary)
     else:
         from rich.table import Table
 
         header, rows = table_rows(summary)
-        table = Table(*header, title=f"ablation of {base}")
+        table = Table(*header, title=f"{title[0].lower()}{title[1:]} {base}")
         for row in rows:
             table.add_row(*row)
         out.print(table)
+        if order is not None:
+            out.print(f"ranked by {summary['metrics'][0]}: {', '.join(order)}", highlight=False)
     err.print(f"wrote {', '.join(str(p) for p in written)}", highlight=False)

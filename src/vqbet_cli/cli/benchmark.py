@@ -8,6 +8,7 @@ import typer
 
 from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json
 from vqbet_cli.cli.threads import use_threads, warn_if_busy_for_timing
+from vqbet_cli.models.methods import get_method, method_names
 
 HELP = """Measure per-step latency, batch throughput, training speed and memory of each method.
 
@@ -39,7 +40,7 @@ def register(app: typer.Typer) -> None:
 def benchmark(
     policy: str = typer.Option("zoo:pusht", "--policy", help="Run directory or zoo name."),
     methods: str = typer.Option(
-        "vqbet,bet,bc,diffusion-c,diffusion-t", "--methods", help="Comma-separated methods."
+        ",".join(method_names()), "--methods", help="Comma-separated methods."
     ),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, mps or auto."),
     threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
@@ -57,7 +58,6 @@ def benchmark(
     from vqbet_cli.artifacts.loader import load_policy
     from vqbet_cli.console import progress_bar
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.methods import get_method
     from vqbet_cli.timing.host import host_description
     from vqbet_cli.timing.latency import interleaved_latency, latency_subject
     from vqbet_cli.timing.measure import (

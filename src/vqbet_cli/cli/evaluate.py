@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import time
-from dataclasses import dataclass
+import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
@@ -23,6 +21,9 @@ from vqbet_cli.cli.common import (
 )
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 
+if TYPE_CHECKING:
+    from vqbet_cli.evaluate.run import EvalOptions
+
 HELP = """Evaluate a trained policy in closed loop from seeds seed .. seed+N-1.
 
 For PushT: final coverage, max coverage and success rate; for BlockPush: p1 (a block in a
@@ -32,7 +33,19 @@ done and done first, and the entropy of the completion orders. Means come with
 95% intervals, and the policy's per-step latency is measured. Results are printed and
 written to the run's eval/ folder (for a zoo model, to ./eval/zoo-NAME/).
 
+--run RUN --checkpoint all evaluates every checkpoint the run keeps (and policy/best/ when
+its step is no longer kept) on the same seeds, writes each one's folder as --checkpoint
+STEP would, and prints them ranked by the environment's main metric: choose on seeds other
+than those you report.
+
 Example: vqbet eval --policy zoo:pusht --env pusht --episodes 50 --seed 100000 --json"""
+
+
+# `--checkpoint all`: every kept checkpoint of a run.
+ALL = "all"
+# The first seed of an evaluation, and of one that chooses between checkpoints: apart from
+# each other, so that a choice is not judged on the seeds it was made on.
+EVAL_SEED, SELECTION_SEED = 100000, 200000
 
 
 def register(app: typer.Typer) -> None:
@@ -94,7 +107,14 @@ def evaluate(
     policy: str = typer.Option(None, "--policy", help="A policy folder or zoo:NAME."),
     env: str = typer.Option(None, "--env", help="Environment (default: the policy's)."),
     episodes: int = typer.Option(50, "--episodes", help="Number of rollouts."),
-    seed: int = typer.Option(100000, "--seed", help="First environment seed."),
+    seed: int = typer.Option(
+        None,
+        "--seed",
+        help=(
+            f"First environment seed (default {EVAL_SEED}; with --checkpoint all"
+            f" {SELECTION_SEED}, apart from the seeds results are reported on)."
+        ),
+    ),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, mps or auto."),
     temperature: float = typer.Option(
         None,
@@ -127,7 +147,10 @@ def evaluate(
     checkpoint: str = typer.Option(
         None,
         "--checkpoint",
-        help="Evaluate the run's checkpoint of this training step, or 'best' (--eval-every).",
+        help=(
+            "Evaluate the run's checkpoint of this training step, 'best' (--eval-every), or"
+            " 'all': every kept checkpoint on the same seeds, ranked."
+        ),
     ),
     data: Path = typer.Option(
         None,
@@ -143,6 +166,7 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     from vqbet_cli.errors import UsageError
+    from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
 
     if compare is not None:
         _compare(compare[0], compare[1], as_json)
@@ -155,13 +179,33 @@ def evaluate(
     use_threads(threads)
     from vqbet_cli.artifacts.policy import parse_checkpoint
 
-    step = parse_checkpoint(checkpoint)
+    if seed is None:
+        seed = SELECTION_SEED if checkpoint == ALL else EVAL_SEED
     sampling = sampling_options(
         temperature, chunk_mode, action_horizon, sample_seed, mask_dead_codes
     )
+    options = EvalOptions(
+        episodes,
+        seed,
+        batch,
+        workers,
+        compare_data=True,
+        data=data,
+        latency=True,
+        plots=plots,
+        command=command_line(),
+    )
+    if checkpoint == ALL:
+        _sweep(run, policy, env, options, sampling, device, dtype, as_json)
+        return
+    step = parse_checkpoint(checkpoint)
     loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype)
-    options = EvalOptions(episodes, seed, batch, workers, data, plots)
-    metrics, folder = run_evaluation(loaded, env, eval_root, options, step)
+    options = dataclasses.replace(options, out=eval_root, checkpoint=step)
+    with progress_bar("evaluating", total=episodes) as bar:
+        result = evaluate_policy(
+            loaded, env, options, progress=lambda done, total: bar.update(done, total)
+        )
+    metrics, folder = result.metrics, result.folder
     if as_json:
         print_json({k: v for k, v in metrics.items() if k != "per_episode"})
     else:
@@ -169,128 +213,81 @@ def evaluate(
     err.print(f"wrote {folder}/metrics.json and {folder}/report.md", highlight=False)
 
 
-@dataclass
-class EvalOptions:
-    episodes: int
-    seed: int
-    batch: int | None = None  # None: what fits in memory (evaluate/budget.py)
-    workers: int = 1
-    data: Path | None = None
-    plots: bool = True
+def _sweep(
+    run: Path | None,
+    policy: str | None,
+    env: str | None,
+    options: EvalOptions,
+    sampling: dict[str, Any],
+    device: str,
+    dtype: str,
+    as_json: bool,
+) -> None:
+    """`--checkpoint all`: every kept checkpoint of the run on the same seeds, ranked."""
+    from vqbet_cli.cli.runopts import resolve_run
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.evaluate.sweep import sweep_checkpoints
+
+    if policy is not None or run is None:
+        raise UsageError(f"--checkpoint {ALL} takes the checkpoints of a --run")
+    if env is not None:
+        from vqbet_cli.envs.registry import get_spec
+
+        get_spec(env)  # an unknown name is refused before any checkpoint is loaded
+    root = resolve_run(run)
+    options = dataclasses.replace(options, out=root / "eval")
+    with progress_bar("evaluating checkpoints", total=None) as bar:
+
+        def announce(index: int, total: int, checkpoint: int | str) -> Any:
+            err.print(f"checkpoint {index}/{total}: {checkpoint}", highlight=False)
+            before, whole = (index - 1) * options.episodes, total * options.episodes
+            return lambda done, _: bar.update(before + done, whole)
+
+        result = sweep_checkpoints(
+            root, env, options, sampling=sampling, device=device, dtype=dtype, announce=announce
+        )
+    if as_json:
+        print_json(result)
+    else:
+        _print_sweep(result)
+    written = sum(row["eval"] is not None for row in result["checkpoints"])
+    err.print(f"wrote {written} evaluations in {root / 'eval'}", highlight=False)
 
 
-def run_evaluation(
-    loaded: Any, env: str, eval_root: Path, options: EvalOptions, checkpoint: Any = None
-) -> tuple[dict[str, Any], Path]:
-    """Roll out, measure, compare with the data, and write metrics.json, plots and
-    report.md into a new folder under `eval_root`."""
-    import numpy as np
+def _print_sweep(result: dict[str, Any]) -> None:
+    from rich.table import Table
 
-    from vqbet_cli import __version__
-    from vqbet_cli.artifacts.files import atomic_write_text, sha256_file
-    from vqbet_cli.envs.registry import get_spec
-    from vqbet_cli.evaluate.budget import default_batch_size
-    from vqbet_cli.evaluate.report import write_report
-    from vqbet_cli.evaluate.rollouts import (
-        Timing,
-        episode_outcomes,
-        measure_latency,
-        run_episodes,
-        summarise,
+    metric = result["metric"]
+    table = Table(
+        "rank",
+        "checkpoint",
+        metric,
+        "95% interval",
+        "success rate",
+        "seconds",
+        title=(
+            f"{result['env']}: checkpoints ranked by {metric}, {result['episodes']} episodes"
+            f" from seed {result['seed0']}"
+        ),
     )
-
-    seeds = list(range(options.seed, options.seed + options.episodes))
-    batch = options.batch or default_batch_size(env, options.episodes)
-    timing = Timing()
-    start = time.perf_counter()
-    with progress_bar("evaluating", total=options.episodes) as bar:
-        results = run_episodes(
-            loaded,
-            env,
-            seeds,
-            # The plots need each step's observation; nothing else per step is kept.
-            record=("obs",) if options.plots else False,
-            batch_size=batch,
-            workers=options.workers,
-            progress=lambda done, total: bar.update(done, total),
-            timing=timing,
+    for rank, row in enumerate(result["checkpoints"], start=1):
+        low_high = row["ci95"]
+        success = row["success_rate"]
+        table.add_row(
+            str(rank),
+            str(row["checkpoint"])
+            + (f" (step {row['step']})" if row["checkpoint"] == "best" else ""),
+            f"{row[metric]:.3f}",
+            f"{low_high[0]:.3f} .. {low_high[1]:.3f}" if low_high else "-",
+            f"{success:.3f}" if success is not None else "-",
+            f"{row['seconds']:.1f}",
         )
-    wall = time.perf_counter() - start
-    data_side = _data_side(options.data, loaded.info, env)
-    labels = data_side.labels if data_side is not None else None
-    metrics: dict[str, Any] = summarise(env, seeds, results, labels)
-    metrics["data"] = data_side.path if data_side is not None else None
-    metrics["wall_s"] = round(wall, 2)
-    metrics["policy_s"] = round(timing.policy_s, 2)
-    metrics["env_s"] = round(timing.env_s, 2)
-    metrics["batch"], metrics["workers"] = batch, options.workers
-    metrics.update(measure_latency(loaded, env, options.seed))
-    metrics["policy"] = loaded.info.get("path")
-    metrics["policy_hash"] = loaded.info.get("content_hash")
-    metrics["sampling"] = vars(loaded.sampling)
-    metrics["inference_dtype"] = loaded.dtype_name
-    metrics["command"] = command_line()
-    metrics["per_episode"] = [e.summary() for e in results]
-    step = f"-step{checkpoint}" if checkpoint is not None else ""
-    eval_id = f"{env}{step}-seed{options.seed}-n{options.episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
-    folder = eval_root / eval_id
-    atomic_write_text(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    written: list[Path] = []
-    if options.plots:
-        from vqbet_cli.evaluate.plots import Trajectory, write_eval_plots
-
-        outcomes = episode_outcomes(env, results)
-        trajectories = [
-            Trajectory(np.stack(e.obs), label)
-            for e, label in zip(results, outcomes, strict=True)
-            if e.obs
-        ]
-        score_key = get_spec(env).score
-        scores = [float(e.final_info.get(score_key, 0.0)) for e in results]
-        written = write_eval_plots(
-            env,
-            trajectories,
-            data_side.trajectories if data_side is not None else None,
-            scores,
-            score_key,
-            folder,
-        )
-    hashes = {
-        "policy": metrics["policy_hash"],
-        "tokenizer": loaded.info.get("tokenizer_hash"),
-        "data (fingerprint)": data_side.fingerprint if data_side is not None else None,
-        "metrics.json": sha256_file(folder / "metrics.json"),
-    }
-    write_report(folder, metrics, metrics["command"], __version__, hashes, written)
-    return metrics, folder
-
-
-def _data_side(data: Path | None, info: dict[str, Any], env: str) -> Any:
-    """The data to compare with: the one named, else the policy's own training data when it
-    is still where it was and unchanged; None (with a note) when there is none."""
-    from vqbet_cli.errors import DataError
-    from vqbet_cli.evaluate.datasets import read_data_side
-
-    if data is not None:
-        if not Path(data).exists():
-            raise DataError(f"{data}: no such episode store")
-        return read_data_side(Path(data), env)
-    recorded = info.get("data")
-    if not recorded or not Path(recorded).exists():
-        err.print(
-            f"note: the training data ({recorded or 'unrecorded'}) is not here;"
-            " pass --data to compare outcomes with it",
-            highlight=False,
-        )
-        return None
-    side = read_data_side(Path(recorded), env)
-    if info.get("data_fingerprint") and side.fingerprint != info["data_fingerprint"]:
-        err.print(
-            f"note: {recorded} changed since training; pass --data to compare with it anyway",
-            highlight=False,
-        )
-        return None
-    return side
+    out.print(table)
+    out.print(
+        f"best: checkpoint {result['best_checkpoint']} (step {result['best_step']}),"
+        f" {metric} {result[metric]:.3f}",
+        highlight=False,
+    )
 
 
 def _compare(a: Path, b: Path, as_json: bool) -> None:

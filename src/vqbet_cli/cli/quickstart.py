@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out, progress_bar, require_at_least
+from vqbet_cli.cli.common import command_line, err, out, progress_bar, require_at_least
 from vqbet_cli.cli.threads import THREADS_HELP
 
 HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, evaluate.
@@ -18,6 +18,8 @@ BlockPush has 4 ways to succeed (which block to which target first) and the orac
 one at random in every demo. The closing table shows how often the demos and the trained
 policy took each one, and the policy's p1 (a block in a target) and p2 (both). The defaults
 finish in about 6 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
+The evaluation is written as `vqbet eval` writes it: metrics.json, plots and report.md in
+a folder under OUT/run/eval/.
 
 Example: vqbet quickstart --out quickstart/"""
 
@@ -51,7 +53,8 @@ def quickstart(
     from vqbet_cli.config import dump_yaml
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.blockpush.env import N_MODES, mode_name
-    from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+    from vqbet_cli.evaluate.report import REPORT
+    from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
     from vqbet_cli.recipes import recipe_path
 
     require_at_least(1, threads=threads)  # before the demos are collected; set for training
@@ -95,15 +98,21 @@ def quickstart(
 
     err.print(f"4/4 evaluating on {plan['eval_episodes']} new seeds", highlight=False)
     policy = load_policy(run, device=device)
-    seeds = list(range(EVAL_SEED, EVAL_SEED + plan["eval_episodes"]))
-    with progress_bar("evaluating", total=len(seeds)) as bar:
-        episodes = run_episodes(
-            policy, "blockpush", seeds, progress=lambda done, total: bar.update(done, total)
+    # As `vqbet eval --run RUN --data DATA` evaluates: metrics.json, plots and report.md.
+    options = EvalOptions(
+        plan["eval_episodes"],
+        EVAL_SEED,
+        data=data,
+        latency=True,
+        out=run / "eval",
+        command=command_line(),
+    )
+    with progress_bar("evaluating", total=options.episodes) as bar:
+        evaluation = evaluate_policy(
+            policy, "blockpush", options, progress=lambda done, total: bar.update(done, total)
         )
-    metrics = summarise("blockpush", seeds, episodes)
-    metrics["per_episode"] = [e.summary() for e in episodes]
-    eval_dir = run / "eval" / f"blockpush-seed{EVAL_SEED}-n{len(seeds)}"
-    atomic_write_text(eval_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    metrics, eval_dir = evaluation.metrics, evaluation.folder
+    assert eval_dir is not None
     timings["eval_s"] = time.perf_counter() - start - timings["collect_s"] - timings["train_s"]
     timings["total_s"] = time.perf_counter() - start
 
@@ -116,6 +125,7 @@ def quickstart(
         "data": str(data),
         "run": str(run),
         "eval": str(eval_dir / "metrics.json"),
+        "report": str(eval_dir / REPORT),
         "demos": {"episodes": collected.episodes, "success_rate": collected.success_rate},
         "demo_mode_counts": demo_modes,
         "policy_mode_counts": metrics["mode_counts"],
@@ -146,6 +156,7 @@ def _print_summary(s: dict[str, Any], names: list[str]) -> None:
         highlight=False,
     )
     out.print(
-        f"demos {s['data']}\nrun (tokenizer/, policy/) {s['run']}\nevaluation {s['eval']}",
+        f"demos {s['data']}\nrun (tokenizer/, policy/) {s['run']}\nevaluation {s['eval']}"
+        f"\nreport (metrics, outcomes of demos and policy, plots) {s['report']}",
         highlight=False,
     )

@@ -10,11 +10,16 @@ import typer
 
 from vqbet_cli.cli.common import err, out
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
+from vqbet_cli.models.methods import get_method, method_names
 
 if TYPE_CHECKING:
     from vqbet_cli.config import RunConfig
 
-HELP = """Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt) or both (all).
+BASELINES = [name for name in method_names() if not get_method(name).needs_tokenizer]
+# Their run config sections, each once (both diffusion methods read `diffusion:`).
+SECTIONS = ", ".join(dict.fromkeys(f"`{get_method(name).section}:`" for name in BASELINES))
+
+HELP = f"""Train VQ-BeT: the tokenizer (--stage vq), the GPT policy (--stage gpt) or both (all).
 
 --stage gpt loads the run's tokenizer, frozen, and refuses one whose hash is not the one
 the run recorded. Checkpoints are written every `checkpoint_every` steps; --resume
@@ -27,10 +32,9 @@ at the last), from seeds --eval-seed .. +--eval-episodes; each result is a line 
 policy/evals.jsonl, and the best by the environment's main metric is kept in policy/best/
 (`load_policy(run, checkpoint="best")`, `vqbet zoo add RUN --checkpoint best`).
 
---method bc|bet|diffusion-c|diffusion-t trains a baseline instead of VQ-BeT (the config's
-`method`, else vqbet), from the config's section of that name (`bc:`, `bet:`,
-`diffusion:`). Baselines have no tokenizer: --stage gpt and all train their policy, --stage
-vq is refused.
+--method {"|".join(BASELINES)} trains a baseline instead of VQ-BeT (the config's
+`method`, else vqbet), from the config's section of that name ({SECTIONS}).
+Baselines have no tokenizer: --stage gpt and all train their policy, --stage vq is refused.
 
 --precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
@@ -49,7 +53,7 @@ def train(
     data: Path = typer.Option(None, "--data", help="Episode store to train on."),
     config: Path = typer.Option(None, "--config", help="Run config (YAML)."),
     method: str = typer.Option(
-        None, "--method", help="vqbet, bc, bet, diffusion-c or diffusion-t (default: config's)."
+        None, "--method", help=f"{', '.join(method_names())} (default: config's)."
     ),
     steps: int = typer.Option(None, "--steps", help="Policy training steps."),
     batch_size: int = typer.Option(None, "--batch-size", help="Policy batch size."),
@@ -72,7 +76,6 @@ def train(
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.methods import get_method
 
     if stage not in ("vq", "gpt", "all"):
         raise UsageError(f"--stage must be vq, gpt or all, not '{stage}'")
@@ -128,7 +131,6 @@ def run_stages(
     )
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.errors import UsageError
-    from vqbet_cli.models.methods import get_method
     from vqbet_cli.train.lock import run_lock
 
     use_threads(threads)
@@ -148,7 +150,9 @@ def run_stages(
         raise UsageError(
             f"--stage vq: method {chosen.name} has no tokenizer; use --stage gpt or all"
         )
-    chosen.config(cfg)  # the method's section checked (or the method refused) up front
+    # The method's section checked (or the method refused) up front, and saved as the
+    # method reads it (the diffusion backbone its name sets).
+    cfg = dataclasses.replace(cfg, **{chosen.section: chosen.config(cfg)})
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg.data)

@@ -6,6 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vqbet_cli.models.mlp import mlp
 from vqbet_cli.models.tokenizer import combination_index
 
 
@@ -16,14 +17,9 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -
     return (-((1 - log_p.exp()) ** gamma) * log_p).mean()
 
 
-def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Linear(inp, hidden),
-        nn.GELU(),
-        nn.Linear(hidden, hidden),
-        nn.GELU(),
-        nn.Linear(hidden, out),
-    )
+def head_mlp(features: int, hidden: int, out: int) -> nn.Sequential:
+    """A prediction head: two hidden GELU layers of width `hidden`."""
+    return mlp([features, hidden, hidden, out])
 
 
 class CodeHeads(nn.Module):
@@ -39,9 +35,9 @@ class CodeHeads(nn.Module):
     ) -> None:
         super().__init__()
         self.layers, self.codebook_size, self.autoregressive = layers, codebook_size, autoregressive
+        extra = codebook_size if autoregressive else 0  # one-hot codes of earlier layers
         self.heads = nn.ModuleList(
-            _mlp(features + (layer * codebook_size if autoregressive else 0), hidden, codebook_size)
-            for layer in range(layers)
+            head_mlp(features + layer * extra, hidden, codebook_size) for layer in range(layers)
         )
 
     def logits(
@@ -161,7 +157,7 @@ class OffsetHead(nn.Module):
     ) -> None:
         super().__init__()
         self.layers, self.codebook_size, self.flat_action = layers, codebook_size, flat_action
-        self.net = _mlp(features, hidden, layers * codebook_size * flat_action)
+        self.net = head_mlp(features, hidden, layers * codebook_size * flat_action)
 
     def forward(self, features: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
         """Offsets (N, n*A) for features (N, F) and chosen codes (N, N_q)."""

@@ -1,23 +1,28 @@
 """The policy methods `vqbet train --method` knows, and how each one's model is built.
 
-Every method's model provides the policy-model interface `Policy` runs (see VQBeT) and a
+This registry is the one list of method names: the command line's options and help texts,
+`vqbet benchmark` and `vqbet ablate` take theirs from `method_names()`. Every method's
+model provides the policy-model interface `Policy` runs (see VQBeT) and a
 `loss(obs, chunks)` the shared training loop minimises. A method's config is a section of
-the run config (`Method.section`); only VQ-BeT needs the residual-VQ tokenizer stage.
+the run config (`Method.section`, a class of `vqbet_cli.config`); only VQ-BeT needs the
+residual-VQ tokenizer stage. Importing this module loads neither torch nor numpy.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from torch import nn
-
-from vqbet_cli.config import BCConfig, BeTConfig, RunConfig, VQBeTConfig, from_dict
+from vqbet_cli.config import BCConfig, BeTConfig, DiffusionConfig, RunConfig, VQBeTConfig
 from vqbet_cli.errors import NotAvailableError, UnknownNameError
+
+if TYPE_CHECKING:
+    import numpy as np
+    from torch import nn
 
 DIFFUSION_MODULE = "vqbet_cli.models.baselines.diffusion"
 
@@ -33,7 +38,11 @@ class FitData:
 
 # build(method config, obs_dim, action_dim, fit data or None, tokenizer or None) -> model;
 # without fit data the model is blank, for loading saved weights into.
-Builder = Callable[[Any, int, int, FitData | None, Any], nn.Module]
+Builder = Callable[[Any, int, int, "FitData | None", Any], "nn.Module"]
+
+
+def _installed() -> None:
+    """The check of a method whose model always ships with the package."""
 
 
 @dataclass(frozen=True)
@@ -43,15 +52,28 @@ class Method:
     name: str
     section: str  # the run config's section (and the saved policy config's key) for it
     needs_tokenizer: bool
-    config_class: Callable[[], type]  # called lazily: a method's module may be absent
-    from_run: Callable[[RunConfig], Any]  # its config, as the run config gives it
+    config_class: type  # the section's class, in vqbet_cli.config
     build: Builder
+    # Fields of the section that the method's name sets (the diffusion backbone).
+    fixed: Mapping[str, Any] = field(default_factory=dict, hash=False)
+    # Raises NotAvailableError where the method's model cannot be built here.
+    require: Callable[[], None] = _installed
+
+    def from_run(self, cfg: RunConfig) -> Any:
+        """The method's config as the run config gives it: its section, with the fields
+        the method's name sets."""
+        return dataclasses.replace(getattr(cfg, self.section), **self.fixed)
 
     def config(self, cfg: RunConfig) -> Any:
         """The method's config from a run config, validated."""
-        mcfg = self.from_run(cfg)
-        if hasattr(mcfg, "validate"):
-            mcfg.validate()
+        return self.checked(getattr(cfg, self.section))
+
+    def checked(self, section: Any) -> Any:
+        """A config of the method's class with the fields its name sets, validated; the
+        method is refused where its model cannot be built here."""
+        self.require()
+        mcfg = dataclasses.replace(section, **self.fixed)
+        mcfg.validate()
         return mcfg
 
 
@@ -108,43 +130,43 @@ def _diffusion(method: str) -> ModuleType:
         raise NotAvailableError(
             f"--method {method}: the diffusion policy is not available ({exc})"
         ) from None
-    if not all(hasattr(module, name) for name in ("DiffusionConfig", "DiffusionPolicy")):
+    if not hasattr(module, "DiffusionPolicy"):
         raise NotAvailableError(f"--method {method}: the diffusion policy is not available")
     return module
 
 
 def _diffusion_method(name: str, backbone: str) -> Method:
-    def config_class() -> type:
-        return _diffusion(name).DiffusionConfig
-
-    def from_run(cfg: RunConfig) -> Any:
-        # The method's name chooses the backbone; the section sets everything else.
-        return from_dict(config_class(), {**cfg.diffusion, "backbone": backbone})
+    def require() -> None:
+        _diffusion(name)
 
     def build(
-        mcfg: Any, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+        mcfg: DiffusionConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
     ) -> nn.Module:
         model = _diffusion(name).DiffusionPolicy(mcfg, obs_dim, action_dim)
         if fit is not None:
             fit_normalizers(model, fit)
         return model
 
-    return Method(name, "diffusion", False, config_class, from_run, build)
+    # The method's name chooses the backbone; the section sets everything else.
+    return Method(name, "diffusion", False, DiffusionConfig, build, {"backbone": backbone}, require)
 
 
 METHODS: dict[str, Method] = {
-    "vqbet": Method(
-        "vqbet", "policy", True, lambda: VQBeTConfig, lambda cfg: cfg.policy, _build_vqbet
-    ),
-    "bc": Method("bc", "bc", False, lambda: BCConfig, lambda cfg: cfg.bc, _build_bc),
-    "bet": Method("bet", "bet", False, lambda: BeTConfig, lambda cfg: cfg.bet, _build_bet),
+    "vqbet": Method("vqbet", "policy", True, VQBeTConfig, _build_vqbet),
+    "bc": Method("bc", "bc", False, BCConfig, _build_bc),
+    "bet": Method("bet", "bet", False, BeTConfig, _build_bet),
     "diffusion-c": _diffusion_method("diffusion-c", "conv"),
     "diffusion-t": _diffusion_method("diffusion-t", "transformer"),
 }
 
 
+def method_names() -> list[str]:
+    """Every method's name, in the registry's order: the one list of them."""
+    return list(METHODS)
+
+
 def get_method(name: str) -> Method:
     """The registry's entry for `name`; an unknown name is a usage error listing the known."""
     if name not in METHODS:
-        raise UnknownNameError("method", str(name), list(METHODS))
+        raise UnknownNameError("method", str(name), method_names())
     return METHODS[name]

@@ -12,26 +12,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vqbet_cli.models.kmeans import kmeans
 
-def kmeans(
-    x: torch.Tensor, k: int, iters: int = 20, generator: torch.Generator | None = None
-) -> torch.Tensor:
-    """Lloyd's k-means on rows of x (N, D); returns k centroids. Empty clusters re-seeded."""
-    n = x.shape[0]
-    idx = torch.randperm(n, generator=generator, device="cpu")[:k].to(x.device)
-    if n < k:  # fewer points than codes: repeat points
-        idx = torch.randint(0, n, (k,), generator=generator, device="cpu").to(x.device)
-    centroids = x[idx].clone()
-    for _ in range(iters):
-        assign = torch.cdist(x, centroids).argmin(dim=1)
-        counts = torch.bincount(assign, minlength=k).to(x.dtype)
-        sums = torch.zeros_like(centroids).index_add_(0, assign, x)
-        empty = counts == 0
-        centroids = torch.where(empty[:, None], centroids, sums / counts.clamp(min=1)[:, None])
-        if empty.any():
-            fresh = torch.randint(0, n, (int(empty.sum()),), generator=generator, device="cpu")
-            centroids[empty] = x[fresh.to(x.device)]
-    return centroids
+# Lloyd iterations at most of a codebook's k-means initialisation.
+KMEANS_ITERS = 20
 
 
 class EMACodebook(nn.Module):
@@ -72,7 +56,7 @@ class EMACodebook(nn.Module):
 
     @torch.no_grad()
     def init_from(self, x: torch.Tensor, generator: torch.Generator | None = None) -> None:
-        centroids = kmeans(x, self.codebook_size, generator=generator)
+        centroids = kmeans(x, self.codebook_size, KMEANS_ITERS, generator)
         self.embed.copy_(centroids)
         self.embed_avg.copy_(centroids)
         self.cluster_size.fill_(1.0)

@@ -74,7 +74,7 @@ class FusedSampling(nn.Module):
         flat = self.chunk * self.action_dim
         heads = list(model.code_heads.heads)
         offset = model.offset_head.net if model.offset_head is not None else None
-        # Every head is Linear, GELU, Linear, GELU, Linear (heads._mlp).
+        # Every head is Linear, GELU, Linear, GELU, Linear (heads.head_mlp).
         mlps = heads + ([offset] if offset is not None else [])
         self.hidden = heads[0][0].out_features
         device = model.obs_normalizer.mean.device

@@ -7,17 +7,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from vqbet_cli.config import TokenizerConfig
+from vqbet_cli.models.mlp import mlp
 from vqbet_cli.models.normalize import Normalizer
 from vqbet_cli.models.rvq import ResidualVQ
-
-
-def mlp(sizes: list[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
 
 
 class ActionTokenizer(nn.Module):
@@ -35,8 +27,8 @@ class ActionTokenizer(nn.Module):
         self.combo_counts: torch.Tensor | None = None
         flat = cfg.chunk * action_dim
         self.normalizer = Normalizer(action_dim)
-        self.encoder = mlp([flat, cfg.hidden_dim, cfg.hidden_dim, cfg.latent_dim])
-        self.decoder = mlp([cfg.latent_dim, cfg.hidden_dim, cfg.hidden_dim, flat])
+        self.encoder = mlp([flat, cfg.hidden_dim, cfg.hidden_dim, cfg.latent_dim], nn.ReLU)
+        self.decoder = mlp([cfg.latent_dim, cfg.hidden_dim, cfg.hidden_dim, flat], nn.ReLU)
         self.rvq = ResidualVQ(
             cfg.layers,
             cfg.codebook_size,

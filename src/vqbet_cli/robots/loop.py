@@ -183,12 +183,17 @@ class DeploySummary:
                     "steps": e.n_steps,
                     "reason": e.reason,
                     "misses": e.misses,
-                    **e.info,
+                    # The environment's own counts (a simulated robot's) never replace the
+                    # loop's: its "steps" are the commands it applied, fewer after a miss.
+                    **{f"env_{k}" if k in _LOOP_FIELDS else k: v for k, v in e.info.items()},
                 }
                 for e in self.episodes
             ],
             **({"env_metrics": self.env_metrics} if self.env_metrics else {}),
         }
+
+
+_LOOP_FIELDS = ("seed", "steps", "reason", "misses")
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float]:
@@ -433,11 +438,11 @@ def _finish(summary: DeploySummary, robot: Robot, recording: Recording | None) -
     if recording is not None:
         path = recording.close()
         summary.recording = str(path) if path is not None else None
+    # A simulated robot keeps each episode as `vqbet eval` does: summarised the same way,
+    # the environment's metrics with its outcome labels.
     outcomes = getattr(robot, "outcomes", None)
     env = getattr(robot, "env_name", None)
     if outcomes and env:
-        from vqbet_cli.envs.registry import get_spec
+        from vqbet_cli.evaluate.rollouts import summarise
 
-        spec = get_spec(env)
-        if spec.metrics:
-            summary.env_metrics = spec.metrics(outcomes)
+        summary.env_metrics = summarise(env, [e.seed for e in outcomes], outcomes)

@@ -5,29 +5,20 @@ from __future__ import annotations
 
 from typing import Any
 
+from vqbet_cli.config import DiffusionConfig, from_dict
 from vqbet_cli.models.methods import get_method
 from vqbet_cli.models.policy import Policy, SamplingConfig
-
-METHOD_ORDER = ("vqbet", "bet", "bc", "diffusion-c", "diffusion-t")
 
 
 def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: int) -> Policy:
     """`name` built untrained at the reference policy's shapes and inference dtype: speed
     and memory do not depend on the weights (normalisers stay at identity, BeT's bins at
     zero)."""
-    from vqbet_cli.config import from_dict
-
     method = get_method(name)
     fields: dict[str, Any] = {"obs_window": reference.obs_window, "chunk": reference.chunk}
-    if name.startswith("diffusion"):
-        fields.update(
-            backbone="conv" if name == "diffusion-c" else "transformer",
-            scheduler="ddim",
-            inference_steps=diffusion_steps,
-        )
-    cfg = from_dict(method.config_class(), fields)
-    if hasattr(cfg, "validate"):
-        cfg.validate()
+    if method.config_class is DiffusionConfig:
+        fields.update(scheduler="ddim", inference_steps=diffusion_steps)
+    cfg = method.checked(from_dict(method.config_class, fields))  # the backbone by its name
     model = method.build(cfg, reference.obs_dim, reference.action_dim, None, None)
     # Every method predicts at every step, so a step's latency is one prediction's cost
     # (receding horizon would hide a diffusion prediction behind the steps that reuse it).

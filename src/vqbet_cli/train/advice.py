@@ -1,4 +1,5 @@
-"""Warnings about a policy config that the training data makes risky, given before training."""
+"""Warnings about a VQ-BeT config (VQBeTConfig) that the training data makes risky, given
+before training."""
 
 from __future__ import annotations
 

@@ -28,14 +28,14 @@ from vqbet_cli.artifacts.logs import read_log, trim_log
 from vqbet_cli.artifacts.policy import BEST
 from vqbet_cli.config import TrainConfig
 from vqbet_cli.errors import ArtifactError, UsageError
-from vqbet_cli.evaluate.rollouts import run_episodes, summarise
+from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
 from vqbet_cli.stats import metric_mean
 
 EVALS_FILE = "evals.jsonl"
 
-# Keys of summarise() that describe the evaluation rather than measure the policy.
+# Keys of an evaluation's summary that describe the evaluation rather than measure the policy.
 _NOT_METRICS = ("env", "episodes", "seed0", "success_rate")
 
 # Writes `model`, as it is at `step`, to policy/best/ with its evaluation record.
@@ -194,11 +194,13 @@ class PeriodicEvaluation:
 
         assert self.env is not None and self.metric is not None
         seeds = eval_seeds(self.train)
+        # Nothing is written, read or timed beyond the rollouts: the summary alone counts.
+        options = EvalOptions(len(seeds), seeds[0])
         began = time.perf_counter()
         with training_state_kept(self.model):
             info = {"env": self.env, "checkpoint": step, "path": f"{self.run}@step{step}"}
             policy = Policy(self.model, info, replace(self.sampling), self.device)
-            summary = summarise(self.env, seeds, run_episodes(policy, self.env, seeds))
+            summary = evaluate_policy(policy, self.env, options).summary
             record = eval_record(step, summary, self.metric)
             if self.best is None or record["value"] > self.best["value"]:
                 # best/ first: a record never names a best that was not written.

@@ -25,9 +25,7 @@ from vqbet_cli.artifacts.runs import (
     update_run_manifest,
 )
 from vqbet_cli.artifacts.tokenizer import finished_tokenizer_metrics, run_tokenizer, save_tokenizer
-from vqbet_cli.config import (
-    RunConfig,
-)
+from vqbet_cli.config import RunConfig, VQBeTConfig
 from vqbet_cli.data.demonstrations import (
     BatchSampler,
     Demonstrations,
@@ -312,10 +310,11 @@ def train_policy(
 
 
 def _config_warning(demos: Demonstrations, episodes: np.ndarray, mcfg: Any) -> str | None:
-    """The data-dependent warning for a VQ-BeT policy config, if any (baselines have none)."""
+    """The data-dependent warning for VQ-BeT's config (VQBeTConfig), if any (baselines
+    have none)."""
     from vqbet_cli.train.advice import shared_start_warning
 
-    if not hasattr(mcfg, "offset_codes"):
+    if not isinstance(mcfg, VQBeTConfig):
         return None
     return shared_start_warning(demos, episodes, mcfg.offset, mcfg.offset_codes)
 

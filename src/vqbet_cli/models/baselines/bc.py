@@ -8,20 +8,8 @@ from torch import nn
 
 from vqbet_cli.config import BCConfig
 from vqbet_cli.models.interface import UniformSampling, WindowChunkModel
+from vqbet_cli.models.mlp import mlp
 from vqbet_cli.models.normalize import Normalizer
-
-
-def mlp(inp: int, hidden: int, out: int, layers: int, dropout: float = 0.0) -> nn.Sequential:
-    """`layers` hidden layers of width `hidden` with GELU, then a linear output."""
-    modules: list[nn.Module] = []
-    width = inp
-    for _ in range(layers):
-        modules += [nn.Linear(width, hidden), nn.GELU()]
-        if dropout:
-            modules.append(nn.Dropout(dropout))
-        width = hidden
-    modules.append(nn.Linear(width, out))
-    return nn.Sequential(*modules)
 
 
 class BCPolicy(WindowChunkModel):
@@ -33,8 +21,9 @@ class BCPolicy(WindowChunkModel):
         self._action_dim = action_dim
         self.obs_normalizer = Normalizer(obs_dim)
         self.action_normalizer = Normalizer(action_dim)
+        hidden = [cfg.hidden] * cfg.layers
         self.net = mlp(
-            cfg.obs_window * obs_dim, cfg.hidden, cfg.chunk * action_dim, cfg.layers, cfg.dropout
+            [cfg.obs_window * obs_dim, *hidden, cfg.chunk * action_dim], dropout=cfg.dropout
         )
 
     # The policy-model interface `Policy` runs.

@@ -14,54 +14,11 @@ from torch import nn
 
 from vqbet_cli.config import BeTConfig
 from vqbet_cli.errors import DataError
-from vqbet_cli.models.baselines.bc import mlp
 from vqbet_cli.models.gpt import GPT
-from vqbet_cli.models.heads import focal_loss
+from vqbet_cli.models.heads import focal_loss, head_mlp
 from vqbet_cli.models.interface import WindowChunkModel
+from vqbet_cli.models.kmeans import kmeans
 from vqbet_cli.models.normalize import Normalizer
-
-
-def _sq_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """Squared distances (N, k) between rows of points (N, D) and centres (k, D)."""
-    expanded = (points**2).sum(1)[:, None] - 2.0 * points @ centres.T + (centres**2).sum(1)
-    # The expansion rounds a point's distance to itself (repeated chunks are common: a robot
-    # at rest) to about -1e-14 as often as to +1e-14; k-means++ needs weights >= 0.
-    return np.maximum(expanded, 0.0)
-
-
-def kmeans(points: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
-    """Centres (k, D) of points (N, D) by k-means++ seeding and Lloyd iterations.
-
-    Stops when the assignments no longer change, so each centre is then the mean of the
-    points nearest to it. An emptied cluster is moved to the point farthest from its centre.
-    """
-    x = np.asarray(points, dtype=np.float64)
-    if len(x) < k:
-        raise DataError(f"BeT needs at least {k} training chunks for {k} bins, got {len(x)}")
-    rng = np.random.default_rng(seed)
-    centres = np.empty((k, x.shape[1]))
-    centres[0] = x[rng.integers(len(x))]
-    closest = _sq_distances(x, centres[:1]).min(1)
-    for i in range(1, k):
-        total = closest.sum()
-        pick = rng.choice(len(x), p=closest / total) if total > 0 else rng.integers(len(x))
-        centres[i] = x[pick]
-        closest = np.minimum(closest, _sq_distances(x, centres[i : i + 1])[:, 0])
-    assign = np.full(len(x), -1)
-    for _ in range(iters):
-        dist = _sq_distances(x, centres)
-        new = dist.argmin(1)
-        if np.array_equal(new, assign):
-            break
-        assign = new
-        for c in range(k):
-            members = assign == c
-            if members.any():
-                centres[c] = x[members].mean(0)
-            else:
-                far = int(dist[np.arange(len(x)), assign].argmax())
-                centres[c], assign[far] = x[far], c
-    return centres
 
 
 class BeTPolicy(WindowChunkModel):
@@ -77,8 +34,8 @@ class BeTPolicy(WindowChunkModel):
         # Bin centres in normalised flat-chunk units: a buffer, saved with the weights.
         self.register_buffer("centres", torch.zeros(cfg.bins, flat))
         self.gpt = GPT(obs_dim, cfg.obs_window, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
-        self.bin_head = mlp(cfg.n_embd, cfg.head_hidden, cfg.bins, 2)
-        self.offset_head = mlp(cfg.n_embd, cfg.head_hidden, cfg.bins * flat, 2)
+        self.bin_head = head_mlp(cfg.n_embd, cfg.head_hidden, cfg.bins)
+        self.offset_head = head_mlp(cfg.n_embd, cfg.head_hidden, cfg.bins * flat)
 
     # The policy-model interface `Policy` runs.
     @property
@@ -93,13 +50,14 @@ class BeTPolicy(WindowChunkModel):
         """Set the bin centres by k-means on training chunks (N, n, A) in environment units
         (the action normaliser must be fitted first)."""
         flat = self.action_normalizer(torch.from_numpy(np.asarray(chunks, np.float32)))
-        centres = kmeans(
-            flat.flatten(1).double().numpy(),
-            self.cfg.bins,
-            self.cfg.kmeans_iters,
-            self.cfg.kmeans_seed,
-        )
-        self.centres.copy_(torch.from_numpy(centres))
+        bins = self.cfg.bins
+        if len(flat) < bins:
+            raise DataError(
+                f"BeT needs at least {bins} training chunks for {bins} bins, got {len(flat)}"
+            )
+        generator = torch.Generator().manual_seed(self.cfg.kmeans_seed)
+        centres = kmeans(flat.flatten(1).double(), bins, self.cfg.kmeans_iters, generator)
+        self.centres.copy_(centres)
 
     def assign(self, flat: torch.Tensor) -> torch.Tensor:
         """The nearest bin (N,) of normalised flat chunks (N, n*A)."""

@@ -13,80 +13,17 @@ inverse normal CDF (see `DiffusionPolicy.predict`), the same contract as VQ-BeT'
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vqbet_cli.config import DiffusionConfig
 from vqbet_cli.errors import UsageError
-from vqbet_cli.models.baselines.schedulers import BETA_SCHEDULES, NoiseSchedule, make_betas
+from vqbet_cli.models.baselines.schedulers import NoiseSchedule, make_betas
 from vqbet_cli.models.interface import UniformSampling, WindowChunkModel
+from vqbet_cli.models.mlp import mlp
 from vqbet_cli.models.normalize import Normalizer
-
-BACKBONES = ("conv", "transformer")
-SCHEDULERS = ("ddim", "ddpm")
-
-
-@dataclass
-class DiffusionConfig:
-    obs_window: int = 2
-    chunk: int = 8  # predicted action chunk length n
-    backbone: str = "conv"  # "conv" (FiLM temporal U-Net) or "transformer" (cross-attention)
-    train_steps: int = 100  # diffusion steps of training (DDPM)
-    inference_steps: int = 10  # DDIM steps at inference (DDPM always uses all train_steps)
-    scheduler: str = "ddim"  # "ddim" (deterministic, eta = 0) or "ddpm" (ancestral)
-    hidden: int = 256  # channels of the U-Net / width of the transformer
-    beta_schedule: str = "squaredcos"  # or "linear" (beta_start .. beta_end)
-    beta_start: float = 1e-4
-    beta_end: float = 0.02
-    # Predicted clean chunks are clipped to +-clip_sample (normalised units); 0 = no clipping.
-    # Actions are standardised (not scaled to [-1, 1] as in the paper), hence a wide bound.
-    clip_sample: float = 5.0
-    # conv: U-Net levels (the chunk is halved between levels), kernel size, norm groups.
-    levels: int = 2
-    kernel: int = 5
-    groups: int = 8
-    # transformer: decoder layers and attention heads.
-    n_layer: int = 4
-    n_head: int = 4
-    dropout: float = 0.0
-    # Training keeps a moving average of the weights and saves that (Chi et al.: power
-    # 0.75, at most 0.9999; train/average.py). 0 trains and saves the raw weights.
-    ema_power: float = 0.75
-    ema_max_decay: float = 0.9999
-
-    def validate(self) -> None:
-        """Raise UsageError on values the model cannot be built or run with."""
-        if self.backbone not in BACKBONES:
-            raise UsageError(f"diffusion backbone must be one of {', '.join(BACKBONES)}")
-        if self.scheduler not in SCHEDULERS:
-            raise UsageError(f"diffusion scheduler must be one of {', '.join(SCHEDULERS)}")
-        if self.beta_schedule not in BETA_SCHEDULES:
-            raise UsageError(f"beta schedule must be one of {', '.join(BETA_SCHEDULES)}")
-        for name in ("obs_window", "chunk", "train_steps", "inference_steps", "hidden"):
-            if getattr(self, name) < 1:
-                raise UsageError(f"diffusion {name} must be >= 1")
-        if self.inference_steps > self.train_steps:
-            raise UsageError("diffusion inference_steps must be <= train_steps")
-        if not 0 < self.beta_start <= self.beta_end < 1:
-            raise UsageError("diffusion betas need 0 < beta_start <= beta_end < 1")
-        if self.clip_sample < 0:
-            raise UsageError("diffusion clip_sample must be >= 0 (0 = no clipping)")
-        if not 0 <= self.dropout < 1:
-            raise UsageError("diffusion dropout must be in [0, 1)")
-        if not self.ema_power >= 0 or not 0 <= self.ema_max_decay < 1:
-            raise UsageError("diffusion needs ema_power >= 0 and ema_max_decay in [0, 1)")
-        if self.backbone == "conv":
-            if self.levels < 1 or self.kernel < 1 or self.kernel % 2 == 0:
-                raise UsageError("diffusion conv needs levels >= 1 and an odd kernel")
-            if self.groups < 1 or self.hidden % self.groups:
-                raise UsageError("diffusion hidden must be a multiple of groups")
-        else:
-            if self.n_layer < 1 or self.n_head < 1 or self.hidden % self.n_head:
-                raise UsageError("diffusion hidden must be a multiple of n_head (n_layer >= 1)")
-            if self.hidden % 2:
-                raise UsageError("diffusion hidden must be even")
 
 
 def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
@@ -105,7 +42,7 @@ class StepEncoder(nn.Module):
     def __init__(self, dim: int) -> None:
         super().__init__()
         self.dim = dim
-        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.Mish(), nn.Linear(4 * dim, dim))
+        self.mlp = mlp([dim, 4 * dim, dim], nn.Mish)
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         return self.mlp(timestep_embedding(t, self.dim))
@@ -207,7 +144,7 @@ class TransformerDenoiser(nn.Module):
         self.cond_pos = nn.Parameter(torch.zeros(1, 1 + cfg.obs_window, d))
         nn.init.normal_(self.action_pos, std=0.02)
         nn.init.normal_(self.cond_pos, std=0.02)
-        self.cond_mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.Mish(), nn.Linear(4 * d, d))
+        self.cond_mlp = mlp([d, 4 * d, d], nn.Mish)
         layer = nn.TransformerDecoderLayer(
             d, cfg.n_head, 4 * d, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
         )

@@ -23,9 +23,9 @@ import math
 
 import torch
 
+from vqbet_cli.config import BETA_SCHEDULES
 from vqbet_cli.errors import UsageError
 
-BETA_SCHEDULES = ("squaredcos", "linear")
 # diffusers' cap on squared-cosine betas: the last steps would otherwise destroy everything.
 MAX_BETA = 0.999
 
