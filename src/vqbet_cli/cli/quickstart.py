@@ -17,7 +17,7 @@ HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, eva
 BlockPush has 4 ways to succeed (which block to which target first) and the oracle picks
 one at random in every demo. The closing table shows how often the demos and the trained
 policy took each one, and the policy's p1 (a block in a target) and p2 (both). The defaults
-finish in about 6 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
+finish in about 8 minutes on a 2-core CPU; --full trains the paper-sized run (~20 minutes).
 The evaluation is written as `vqbet eval` writes it: metrics.json, plots and report.md in
 a folder under OUT/run/eval/.
 
