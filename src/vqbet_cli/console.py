@@ -49,3 +49,11 @@ class _ProgressHandle:
 
     def update(self, completed: float, total: float | None = None) -> None:
         self._bar.update(self._task, completed=completed, total=total)
+
+
+def command_line() -> str:
+    """The command as the user typed it, quoted for a shell (for reports)."""
+    import shlex
+    import sys
+
+    return " ".join(["vqbet", *(shlex.quote(a) for a in sys.argv[1:])])

@@ -259,3 +259,10 @@ def save_checkpoint_policy(run: Path, step: int | str, folder: Path) -> dict[str
     return write_step_policy(
         run, int(step), folder, model, load_demonstrations(cfg.data), tok_hash, cfg
     )
+
+
+def best_step(folder: Path) -> int | None:
+    """The training step of the policy kept in `folder` (policy/best/), or None."""
+    if not (Path(folder) / "manifest.json").exists():
+        return None
+    return read_manifest(folder, "policy", verify=False).get("step")

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import typer
 
-from vqbet_cli.cli.common import command_line, err, out, print_json, require_at_least
+from vqbet_cli.cli.common import err, out, print_json, require_at_least
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
+from vqbet_cli.console import command_line
 
 HELP = """Train variants of a run (the paper's ablations) with the same budget and compare them.
 

@@ -44,11 +44,3 @@ DTYPE_HELP = (
     " (faster; batched and one-at-a-time actions then differ in their last bits)."
 )
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
-
-
-def command_line() -> str:
-    """The command as the user typed it, quoted for a shell (for reports)."""
-    import shlex
-    import sys
-
-    return " ".join(["vqbet", *(shlex.quote(a) for a in sys.argv[1:])])

@@ -12,7 +12,6 @@ from vqbet_cli.cli.common import (
     DEFAULT_DTYPE,
     DTYPE_HELP,
     MASK_HELP,
-    command_line,
     err,
     out,
     print_json,
@@ -20,6 +19,7 @@ from vqbet_cli.cli.common import (
     require_at_least,
 )
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
+from vqbet_cli.console import command_line
 
 if TYPE_CHECKING:
     from vqbet_cli.evaluate.run import EvalOptions

@@ -9,8 +9,9 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import command_line, err, out, progress_bar, require_at_least
+from vqbet_cli.cli.common import err, out, progress_bar, require_at_least
 from vqbet_cli.cli.threads import THREADS_HELP
+from vqbet_cli.console import command_line
 
 HELP = """Collect BlockPush demos with the scripted oracle, tokenize, train, evaluate.
 

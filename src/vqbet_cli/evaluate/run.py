@@ -226,7 +226,7 @@ def _write(
 
 
 def _command_line() -> str:
-    from vqbet_cli.cli.common import command_line
+    from vqbet_cli.console import command_line
 
     return command_line()
 

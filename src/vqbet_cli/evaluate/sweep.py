@@ -27,9 +27,8 @@ def kept_checkpoints(run: Path) -> list[int | str]:
     """The checkpoints of `run` to compare: each kept step in order, then "best" when the
     step it holds is not kept any more."""
     from vqbet_cli.artifacts.checkpoint import is_complete
-    from vqbet_cli.artifacts.policy import BEST
+    from vqbet_cli.artifacts.policy import BEST, best_step
     from vqbet_cli.artifacts.runs import POLICY
-    from vqbet_cli.train.evaluation import best_step
 
     folder = Path(run) / POLICY / "checkpoints"
     steps = sorted(

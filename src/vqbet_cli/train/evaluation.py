@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from vqbet_cli.artifacts.files import atomic_write_text, read_manifest
+from vqbet_cli.artifacts.files import atomic_write_text
 from vqbet_cli.artifacts.logs import read_log, trim_log
-from vqbet_cli.artifacts.policy import BEST
+from vqbet_cli.artifacts.policy import BEST, best_step
 from vqbet_cli.config import TrainConfig
 from vqbet_cli.errors import ArtifactError, UsageError
 from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
@@ -99,13 +99,6 @@ def best_record(records: list[dict[str, Any]]) -> dict[str, Any] | None:
         if best is None or record["value"] > best["value"]:
             best = record
     return best
-
-
-def best_step(folder: Path) -> int | None:
-    """The training step of the policy kept in `folder` (policy/best/), or None."""
-    if not (Path(folder) / "manifest.json").exists():
-        return None
-    return read_manifest(folder, "policy", verify=False).get("step")
 
 
 @contextmanager
