@@ -28,7 +28,9 @@ def test_pusht_import_is_lossless_and_adds_the_20_number_observation(
     np.testing.assert_array_equal(out.episode_ends, src.episode_ends)
     for key in src.keys:
         np.testing.assert_array_equal(out.read(key), src.read(key))
-        assert out.array(key).dtype == src.array(key).dtype
+        # Camera frames become uint8 pixels (the buffer's floats are whole numbers 0..255).
+        expected = np.uint8 if key == "img" else src.array(key).dtype
+        assert out.array(key).dtype == expected
     obs, kp, state = out.read("obs"), src.read("keypoint"), src.read("state")
     assert obs.shape == (src.n_steps, 20)
     np.testing.assert_array_equal(obs[:, 0], kp[:, 0, 0])
@@ -110,3 +112,42 @@ def test_a_file_that_is_not_an_npz_archive_is_named_so(tmp_path: Path, content: 
 def test_unknown_format() -> None:
     with pytest.raises(UnknownNameError, match="unknown import format 'hdf5'"):
         get_importer("hdf5")
+
+
+def _npz_with_frames(path: Path, frames: np.ndarray) -> Path:
+    steps = len(frames)
+    np.savez(
+        path,
+        obs=np.zeros((steps, 2), np.float32),
+        action=np.zeros((steps, 2), np.float32),
+        img=frames,
+        episode_ends=np.array([steps]),
+    )
+    return path
+
+
+def test_camera_frames_are_stored_as_uint8_pixels(tmp_path: Path) -> None:
+    frames = np.random.default_rng(0).integers(0, 256, (4, 8, 8, 3)).astype(np.float32)
+    source = _npz_with_frames(tmp_path / "frames.npz", frames)
+    import_npz(source, tmp_path / "out.zarr")
+    out = EpisodeStore.open(tmp_path / "out.zarr")
+    assert out.role("image") == ["img"] and out.array("img").dtype == np.uint8
+    np.testing.assert_array_equal(out.read("img"), frames.astype(np.uint8))
+    assert validate_store(tmp_path / "out.zarr") == []
+
+
+@pytest.mark.parametrize(
+    ("frames", "message"),
+    [
+        (np.full((4, 8, 8, 3), 0.5, np.float32), "8-bit pixels"),
+        (np.zeros((4, 8, 8, 2), np.uint8), "height, width, 1 or 3"),
+        (np.zeros((4, 8, 8), np.uint8), "height, width, 1 or 3"),
+    ],
+)
+def test_frames_that_are_not_pixels_are_refused(
+    tmp_path: Path, frames: np.ndarray, message: str
+) -> None:
+    source = _npz_with_frames(tmp_path / "frames.npz", frames)
+    with pytest.raises(DataError, match=message):
+        import_npz(source, tmp_path / "out.zarr")
+    assert not (tmp_path / "out.zarr").exists()

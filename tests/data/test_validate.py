@@ -73,3 +73,21 @@ def test_wrong_dtype_of_episode_ends(tmp_path: Path) -> None:
     group = zarr.open_group(str(path), mode="r+")
     group.create_array("meta/episode_ends", data=np.array([4.0]), overwrite=True)
     assert any("integer" in str(p) for p in validate_store(path))
+
+
+def test_an_image_key_must_hold_pixel_frames(tmp_path: Path) -> None:
+    with EpisodeStore.create(
+        tmp_path / "f.zarr", env="x", fps=5, obs_keys=["o"], image_keys=["img", "flat"]
+    ) as store:
+        store.append_episode(
+            {
+                "o": np.zeros((3, 2), np.float32),
+                "img": np.zeros((3, 4, 4, 3), np.float32),  # floats, not pixels
+                "flat": np.zeros((3, 4, 4), np.uint8),  # no channel axis
+            }
+        )
+    problems = [str(p) for p in validate_store(tmp_path / "f.zarr")]
+    assert problems == [
+        "data/img: an image key must hold uint8 pixels, not float32",
+        "data/flat: an image key must be (steps, height, width, 1 or 3), is (3, 4, 4)",
+    ]

@@ -46,6 +46,28 @@ def _check_finite(
             )
 
 
+def as_pixels(values: np.ndarray, where: str, index: int) -> np.ndarray:
+    """Camera frames (steps, H, W, 1 or 3) as the uint8 pixels an image key holds.
+
+    Float frames of whole numbers in 0..255 (Diffusion Policy's buffers) convert losslessly;
+    anything else is refused, since rescaling it would be a guess about its meaning."""
+    if values.ndim != 4 or values.shape[-1] not in (1, 3):
+        raise DataError(
+            f"{where}: camera frames must be (steps, height, width, 1 or 3), "
+            f"episode {index} has {values.shape}; nothing was written"
+        )
+    if values.dtype == np.uint8:
+        return values
+    if values.dtype.kind in "iuf" and values.size:
+        low, high = values.min(), values.max()
+        if low >= 0 and high <= 255 and np.array_equal(values, np.round(values)):
+            return values.astype(np.uint8)
+    raise DataError(
+        f"{where}: camera frames must be 8-bit pixels (whole numbers 0..255), episode "
+        f"{index} holds {values.dtype} values outside them; nothing was written"
+    )
+
+
 def import_diffusion_policy(
     source: Path,
     dest: Path,
@@ -76,6 +98,8 @@ def import_diffusion_policy(
         )
         for index, episode in enumerate(iter_episodes(src, keys)):
             _check_finite(episode, index, Path(source))
+            for key in image_keys:
+                episode[key] = as_pixels(episode[key], f"{source}: data/{key}", index)
             if adapter is not None:
                 episode = {"obs": adapter.observation(episode), **episode}
             out.append_episode(episode)
@@ -134,6 +158,7 @@ def import_npz(
                 f"{source}: '{name}' has {value.shape[:1]} steps, episodes end at {ends[-1]}"
             )
     names = sorted(arrays)
+    image_keys = _role_keys(names, ("img", "image", "images", "rgb"))
     with atomic_directory(dest, force=force) as tmp:
         out = EpisodeStore.create(
             tmp,
@@ -142,13 +167,15 @@ def import_npz(
             obs_keys=_role_keys(names, ("obs", "observation", "observations", "state")),
             action_keys=_role_keys(names, ("action", "actions")),
             goal_keys=_role_keys(names, ("goal", "goals")),
-            image_keys=_role_keys(names, ("img", "image", "images", "rgb")),
+            image_keys=image_keys,
             attrs={"source": {"format": "npz", "path": str(source.resolve())}},
         )
         start = 0
         for index, end in enumerate(ends):
             episode = {name: arrays[name][start:end] for name in names}
             _check_finite(episode, index, source)
+            for key in image_keys:
+                episode[key] = as_pixels(episode[key], f"{source}: '{key}'", index)
             out.append_episode(episode)
             start = int(end)
             if progress:

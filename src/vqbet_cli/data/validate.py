@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,7 @@ def validate_store(path: Path, progress: Callable[[int], None] | None = None) ->
     problems += _attribute_problems(group)
     if "data" not in group:
         return problems
+    problems += _image_problems(group)
     for section in ("data", "meta"):
         if section not in group:
             continue
@@ -87,6 +89,30 @@ def _attribute_problems(group: object) -> list[Problem]:
     fps = attrs.get("fps")
     if fps is not None and (not isinstance(fps, int | float) or fps <= 0):
         problems.append(Problem("attributes", f"fps must be a positive number, is {fps!r}"))
+    return problems
+
+
+def _image_problems(group: Any) -> list[Problem]:
+    """Image keys hold camera frames: uint8 pixels, (steps, height, width, 1 or 3)."""
+    attrs = dict(group.attrs)
+    if attrs.get("format") != FORMAT_NAME:
+        return []
+    problems = []
+    keys = set(group["data"].array_keys())
+    for key in attrs.get("image_keys", []):
+        if key not in keys:
+            continue  # reported with the attributes
+        arr = group["data"][key]
+        where = f"data/{key}"
+        if arr.dtype != np.uint8:
+            problems.append(Problem(where, f"an image key must hold uint8 pixels, not {arr.dtype}"))
+        if arr.ndim != 4 or arr.shape[-1] not in (1, 3):
+            problems.append(
+                Problem(
+                    where,
+                    f"an image key must be (steps, height, width, 1 or 3), is {arr.shape}",
+                )
+            )
     return problems
 
 
