@@ -115,6 +115,10 @@ def test_observations_of_another_size_are_refused_in_words() -> None:
     policy.reset(2)
     with pytest.raises(UsageError, match=r"call reset\(batch_size\) first"):
         policy.act_batch(np.zeros((3, 16)))
+    camera = {"img": np.zeros((96, 96, 3), np.uint8), "agent_pos": np.zeros(2)}
+    for act in (policy.act, policy.act_batch):
+        with pytest.raises(UsageError, match=r"16 numbers .*; got named parts \(agent_pos, img\)"):
+            act(camera)
 
 
 @pytest.mark.parametrize("temperature", [-1.0, float("nan"), float("inf")])

@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -251,8 +251,19 @@ class Policy:
                     self._traced = False
         return self._traced or None
 
+    def _refuse_named_parts(self, obs: Any) -> None:
+        """An environment whose observation has named parts (cameras, state) cannot feed a
+        policy trained on one vector of numbers: say so in one line."""
+        if isinstance(obs, Mapping):
+            trained = f" (trained on {self.env})" if self.env else ""
+            raise UsageError(
+                f"the policy takes observations of {self.obs_dim} numbers{trained};"
+                f" got named parts ({', '.join(sorted(map(str, obs)))})"
+            )
+
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions (B, A) for one observation of each environment (B, O)."""
+        self._refuse_named_parts(obs)
         # Through float32 first: the observations the policy was trained on were float32.
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim == 2 and obs.shape[1] != self.obs_dim:
@@ -303,6 +314,7 @@ class Policy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action (A,) for one environment's observation (O,)."""
+        self._refuse_named_parts(obs)
         if self.batch_size != 1:
             self.reset(1)
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
