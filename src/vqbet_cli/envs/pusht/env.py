@@ -4,6 +4,9 @@ The physics reproduce the environment the Diffusion Policy human demonstrations 
 recorded in (pymunk, 100 Hz physics under a 10 Hz controller), closely enough that the
 recorded actions replayed from a recorded first state retrace the recorded block poses.
 Details that matter for that, and that are easy to get wrong, are commented where they are.
+
+Two observation modes: "keypoints" (the default), the 20-number keypoint vector, and
+"image", Diffusion Policy's image task: the rendered top-down frame plus the agent position.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ K_P, K_V = 100.0, 20.0
 MAX_STEPS = 300
 SUCCESS_COVERAGE = 0.95
 OBS_DIM = 2 * len(T_KEYPOINTS) + 2
+OBS_MODES = ("keypoints", "image")
+IMAGE_SIZE = 96  # the recorded demos' frame size
 
 
 def block_keypoints(block_pose: Sequence[float]) -> np.ndarray:
@@ -162,35 +167,83 @@ def legacy_seed_state(seed: int) -> np.ndarray:
     )
 
 
+def checked_obs_mode(obs_mode: str) -> str:
+    """One of OBS_MODES, or a ValueError naming them."""
+    if not isinstance(obs_mode, str) or obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode must be 'keypoints' or 'image', not {obs_mode!r}")
+    return obs_mode
+
+
+def checked_image_size(image_size: int) -> int:
+    """A positive whole number of pixels (the side of the square frame), or a ValueError."""
+    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)):
+        raise ValueError(f"image_size must be a positive integer, not {image_size!r}")
+    if image_size < 1:
+        raise ValueError(f"image_size must be a positive integer, not {image_size!r}")
+    return int(image_size)
+
+
+Observation = np.ndarray | dict[str, np.ndarray]
+
+
 class PushTEnv(gym.Env):
-    """Gymnasium PushT with the 20-number keypoint observation.
+    """Gymnasium PushT with the 20-number keypoint observation, or an image observation.
 
     reset(seed=S) draws the start state like the original; reset(options={"state": s})
     starts from a given 5-number state (agent x, y, block x, y, block angle).
+
+    obs_mode="image" observes {"img": (image_size, image_size, 3) uint8 RGB frame,
+    "agent_pos": (2,) float32 agent x, y in world pixels}, the keys and layout of the
+    recorded demos (data/img, and data/state's first two columns). At image_size=96 the
+    frame is the one the demos hold at the same state. Diffusion Policy's PushTImageEnv
+    observes the same frame and agent position, as "image" scaled to 0..1 channels-first.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(
-        self, render_mode: str | None = None, render_size: int = 96, max_steps: int = MAX_STEPS
+        self,
+        render_mode: str | None = None,
+        render_size: int = 96,
+        max_steps: int = MAX_STEPS,
+        obs_mode: str = "keypoints",
+        image_size: int = IMAGE_SIZE,
     ) -> None:
         self.render_mode = checked_render_mode(render_mode)
+        self.obs_mode = checked_obs_mode(obs_mode)
+        self.image_size = checked_image_size(image_size)
         self.render_size = int(render_size)
         self.max_steps = int(max_steps)
-        # Keypoints leave the walled area by a few pixels when the block is pressed into a
-        # wall (the demos reach 521 px); the margin keeps every reachable state inside.
-        margin = 64.0
-        self.observation_space = gym.spaces.Box(
-            -margin, WORLD_SIZE + margin, shape=(OBS_DIM,), dtype=np.float32
-        )
+        if self.obs_mode == "image":
+            side = self.image_size
+            # Targets inside the action space keep the agent inside 0..512 (it follows its
+            # target without overshoot); the demos' agent stays within 13..511.
+            self.observation_space = gym.spaces.Dict(
+                {
+                    "img": gym.spaces.Box(0, 255, shape=(side, side, 3), dtype=np.uint8),
+                    "agent_pos": gym.spaces.Box(
+                        0.0, float(WORLD_SIZE), shape=(2,), dtype=np.float32
+                    ),
+                }
+            )
+        else:
+            # Keypoints leave the walled area by a few pixels when the block is pressed into
+            # a wall (the demos reach 521 px); the margin keeps every reachable state inside.
+            margin = 64.0
+            self.observation_space = gym.spaces.Box(
+                -margin, WORLD_SIZE + margin, shape=(OBS_DIM,), dtype=np.float32
+            )
         self.action_space = gym.spaces.Box(0.0, float(WORLD_SIZE), shape=(2,), dtype=np.float32)
         self.sim = PushTSim()
         self._steps = 0
         self._start_angle = 0.0
+        # The last image observation's frame and the state it shows, so that render() at
+        # the same size hands it back instead of drawing it again.
+        self._frame: tuple[bytes, np.ndarray] | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
+    ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
         state = start_state(options, 5)
         if state is None:
@@ -202,7 +255,9 @@ class PushTEnv(gym.Env):
         self._start_angle = float(self.sim.block.angle)
         return self._observation(), self._info()
 
-    def step(self, action: Sequence[float]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(
+        self, action: Sequence[float]
+    ) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (2,) or not np.all(np.isfinite(action)):
             raise ValueError("a PushT action is 2 finite numbers (target x, y in pixels)")
@@ -214,8 +269,19 @@ class PushTEnv(gym.Env):
         truncated = self._steps >= self.max_steps
         return self._observation(), reward, terminated, truncated, info
 
-    def _observation(self) -> np.ndarray:
-        return observation_vector(block_keypoints(self.sim.block_pose), self.sim.agent_pos)
+    def _observation(self) -> Observation:
+        agent_pos = self.sim.agent_pos
+        if self.obs_mode == "keypoints":
+            return observation_vector(block_keypoints(self.sim.block_pose), agent_pos)
+        frame = self._draw(self.image_size)
+        self._frame = (self.sim.state.tobytes(), frame)
+        # Cast the same float64 position as the keypoint vector does, so the two agree.
+        return {"img": frame.copy(), "agent_pos": agent_pos.astype(np.float32)}
+
+    def _draw(self, size: int) -> np.ndarray:
+        from vqbet_cli.envs.pusht.render import render_pusht
+
+        return render_pusht(self.sim.agent_pos, self.sim.block_pose, size=size)
 
     def _info(self) -> dict[str, Any]:
         pose = self.sim.block_pose
@@ -236,6 +302,10 @@ class PushTEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        from vqbet_cli.envs.pusht.render import render_pusht
-
-        return render_pusht(self.sim.agent_pos, self.sim.block_pose, size=self.render_size)
+        if (
+            self._frame is not None
+            and self.render_size == self.image_size
+            and self._frame[0] == self.sim.state.tobytes()
+        ):
+            return self._frame[1].copy()
+        return self._draw(self.render_size)

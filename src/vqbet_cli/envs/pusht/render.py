@@ -15,6 +15,7 @@ full supersampled canvas, which is what keeps a 512x512 frame cheap.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -112,6 +113,16 @@ def _shifted(pose: Sequence[float]) -> tuple[float, float, float]:
     return x + PIXEL_OFFSET, y + PIXEL_OFFSET, angle
 
 
+@lru_cache(maxsize=4)
+def _background(size: int, supersample: int, goal_pose: tuple[float, float, float]) -> np.ndarray:
+    """The goal and the walls, which every frame starts from (drawn first, never moving)."""
+    canvas = Canvas(size, supersample)
+    _draw_t(canvas, _shifted(goal_pose), GOAL_COLOR, None)
+    _draw_walls(canvas)
+    canvas.img.setflags(write=False)  # shared between calls through the cache
+    return canvas.img
+
+
 def render_pusht(
     agent_pos: Sequence[float],
     block_pose: Sequence[float],
@@ -130,8 +141,8 @@ def render_pusht(
     if len(agent_pos) < 2 or len(block_pose) != 3 or len(goal_pose) != 3:
         raise ValueError("agent_pos needs (x, y); block_pose and goal_pose need (x, y, angle)")
     canvas = Canvas(int(size), int(supersample))
-    _draw_t(canvas, _shifted(goal_pose), GOAL_COLOR, None)
-    _draw_walls(canvas)
+    # Copying the cached goal and walls gives the same pixels as drawing them, at half the cost.
+    canvas.img = _background(int(size), int(supersample), tuple(map(float, goal_pose))).copy()
     _draw_t(canvas, _shifted(block_pose), BLOCK_FILL_COLOR, BLOCK_COLOR)
     _draw_agent(canvas, np.asarray(agent_pos, dtype=np.float64)[:2] + PIXEL_OFFSET)
     return np.rint(canvas.img).clip(0, 255).astype(np.uint8)
