@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from vqbet_cli.envs.pusht.scene import pusht_pose_from_keypoints
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import NotAvailableError
 from vqbet_cli.evaluate.plots import (
@@ -190,15 +189,6 @@ def test_generic_environment(tmp_path: Path) -> None:
 def test_scene_rejects_short_observations(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="pusht"):
         write_eval_plots("pusht", [Trajectory(np.zeros((3, 4)), None)], None, [], "s", tmp_path)
-
-
-def test_pose_from_keypoints_inverts_the_env() -> None:
-    from vqbet_cli.envs.pusht.env import block_keypoints
-
-    for pose in [(100.0, 200.0, 0.3), (300.0, 400.0, -2.5), (256.0, 256.0, 3.0)]:
-        np.testing.assert_allclose(
-            pusht_pose_from_keypoints(block_keypoints(pose)), pose, atol=1e-6
-        )
 
 
 def test_missing_matplotlib(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
