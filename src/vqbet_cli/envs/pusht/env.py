@@ -176,9 +176,11 @@ def checked_obs_mode(obs_mode: str) -> str:
 
 def checked_image_size(image_size: int) -> int:
     """A positive whole number of pixels (the side of the square frame), or a ValueError."""
-    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)):
-        raise ValueError(f"image_size must be a positive integer, not {image_size!r}")
-    if image_size < 1:
+    if (
+        isinstance(image_size, bool)
+        or not isinstance(image_size, int | np.integer)
+        or image_size < 1
+    ):
         raise ValueError(f"image_size must be a positive integer, not {image_size!r}")
     return int(image_size)
 
@@ -237,9 +239,6 @@ class PushTEnv(gym.Env):
         self.sim = PushTSim()
         self._steps = 0
         self._start_angle = 0.0
-        # The last image observation's frame and the state it shows, so that render() at
-        # the same size hands it back instead of drawing it again.
-        self._frame: tuple[bytes, np.ndarray] | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -273,10 +272,8 @@ class PushTEnv(gym.Env):
         agent_pos = self.sim.agent_pos
         if self.obs_mode == "keypoints":
             return observation_vector(block_keypoints(self.sim.block_pose), agent_pos)
-        frame = self._draw(self.image_size)
-        self._frame = (self.sim.state.tobytes(), frame)
         # Cast the same float64 position as the keypoint vector does, so the two agree.
-        return {"img": frame.copy(), "agent_pos": agent_pos.astype(np.float32)}
+        return {"img": self._draw(self.image_size), "agent_pos": agent_pos.astype(np.float32)}
 
     def _draw(self, size: int) -> np.ndarray:
         from vqbet_cli.envs.pusht.render import render_pusht
@@ -302,10 +299,4 @@ class PushTEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        if (
-            self._frame is not None
-            and self.render_size == self.image_size
-            and self._frame[0] == self.sim.state.tobytes()
-        ):
-            return self._frame[1].copy()
         return self._draw(self.render_size)

@@ -158,10 +158,16 @@ class ImageEncoder(nn.Module):
             key.startswith(f"{camera}.") for key in tensors for camera in self.camera_names
         )
         if per_camera:
-            for camera in self.camera_names:
-                prefix = f"{camera}."
-                part = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
-                _check_fits(path, part, own, prefix, self.config.kind)
+            parts = {
+                camera: {
+                    k[len(camera) + 1 :]: v
+                    for k, v in tensors.items()
+                    if k.startswith(f"{camera}.")
+                }
+                for camera in self.camera_names
+            }
+            for camera, part in parts.items():
+                _check_fits(path, part, own, f"{camera}.", self.config.kind)
             leftover = sorted(
                 k for k in tensors if not any(k.startswith(f"{c}.") for c in self.camera_names)
             )
@@ -170,9 +176,7 @@ class ImageEncoder(nn.Module):
                     f"{path}: tensors for no camera of {list(self.camera_names)}: "
                     f"{_listing(leftover)}"
                 )
-            for camera in self.camera_names:
-                prefix = f"{camera}."
-                part = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+            for camera, part in parts.items():
                 self.networks[camera].load_state_dict(part)
         else:
             _check_fits(path, tensors, own, "", self.config.kind)
