@@ -2,6 +2,7 @@
 
     python benchmarks/performance/encoder_speed.py [--rounds 7] [--threads 1 2]
         [--batches 1 64] [--kinds compact resnet18] [--size 96] [--crop 84] [--train] [--json]
+        [--channels 16 32 64 64]
 
 Times `ImageEncoder.forward` in evaluation mode (uint8 images in, center crop, float32
 network, features out) for one camera, under `torch.inference_mode()`. Each round times
@@ -35,6 +36,9 @@ def main() -> None:
     parser.add_argument("--kinds", nargs="+", choices=ENCODER_KINDS, default=list(ENCODER_KINDS))
     parser.add_argument("--size", type=int, default=96, help="image height and width")
     parser.add_argument("--crop", type=int, default=84)
+    parser.add_argument(
+        "--channels", type=int, nargs="+", default=None, help="the compact CNN's channels"
+    )
     parser.add_argument("--seconds", type=float, default=0.3, help="timed per case and round")
     parser.add_argument("--train", action="store_true", help="also time forward + backward")
     parser.add_argument("--json", action="store_true")
@@ -43,7 +47,10 @@ def main() -> None:
     torch.manual_seed(0)
     encoders = {}
     for kind in args.kinds:
-        config = EncoderConfig(kind=kind, crop=args.crop, image_size=(args.size, args.size))
+        widths = {"channels": tuple(args.channels)} if args.channels else {}
+        config = EncoderConfig(
+            kind=kind, crop=args.crop, image_size=(args.size, args.size), **widths
+        )
         encoders[kind] = ImageEncoder(config, ["camera"])
     generator = torch.Generator().manual_seed(0)
     shape = (args.size, args.size, 3)

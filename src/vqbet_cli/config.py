@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from vqbet_cli.errors import UsageError
+from vqbet_cli.models.vision.config import EncoderConfig
 
 T = TypeVar("T")
 
@@ -261,6 +262,39 @@ class DiffusionConfig:
 
 
 @dataclass
+class ObservationConfig:
+    """What a policy observes: named parts of the episode store, each with its encoder.
+
+    No cameras (the default): one state vector, the store's observation key, as the
+    low-dimensional tasks have it. With cameras: each camera key's uint8 images through the
+    image encoder, beside the `state` keys (proprioception, e.g. PushT's `agent_pos`),
+    concatenated per step into the features the policy's model reads.
+    """
+
+    cameras: list[str] = field(default_factory=list)
+    state: list[str] = field(default_factory=list)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+
+    @property
+    def has_cameras(self) -> bool:
+        return bool(self.cameras)
+
+    def validate(self) -> None:
+        for label, keys in (("cameras", self.cameras), ("state", self.state)):
+            if not isinstance(keys, list) or not all(isinstance(k, str) and k for k in keys):
+                raise UsageError(f"ObservationConfig.{label} must be a list of store keys")
+        named = self.cameras + self.state
+        repeated = sorted({k for k in named if named.count(k) > 1})
+        if repeated:
+            raise UsageError(f"ObservationConfig names {', '.join(repeated)} more than once")
+        if self.state and not self.cameras:
+            raise UsageError(
+                "ObservationConfig.state names parts beside cameras; without cameras the "
+                "policy reads the store's observation key"
+            )
+
+
+@dataclass
 class RunConfig:
     """Everything a run was made with.
 
@@ -281,6 +315,7 @@ class RunConfig:
     # Share of the data's episodes the run trains on (a random subset fixed by train.seed),
     # for data-efficiency studies (`vqbet ablate --data-fraction`).
     data_fraction: float = 1.0
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
 
     def validate(self) -> None:
         from vqbet_cli.models.methods import get_method
@@ -293,6 +328,7 @@ class RunConfig:
         self.train.validate()
         self.bc.validate()
         self.bet.validate()
+        self.observation.validate()
         get_method(self.method)  # an unknown name is refused, listing the known ones
 
 
@@ -330,7 +366,16 @@ def _dropout(cfg: object) -> None:
 
 
 def to_dict(cfg: object) -> dict[str, Any]:
-    return dataclasses.asdict(cfg)  # type: ignore[call-overload]
+    """A config as plain YAML-safe values (tuples become lists)."""
+    return _plain(dataclasses.asdict(cfg))  # type: ignore[call-overload]
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
 
 
 def from_dict(cls: type[T], data: dict[str, Any] | None) -> T:

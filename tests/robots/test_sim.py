@@ -98,3 +98,28 @@ def test_unknown_or_bad_sim_options_are_refused() -> None:
         _sim(latency=3)
     with pytest.raises(UsageError):
         _sim(drop_rate=1.5)
+
+
+def test_a_camera_env_is_a_robot_of_named_parts_whose_frames_can_lag() -> None:
+    from vqbet_cli.envs.registry import make_env
+    from vqbet_cli.robots.sim import SimRobot
+
+    robot = SimRobot("pusht-image", RobotConfig(driver={"camera_delay_steps": 2}))
+    assert robot.spec.observation == {"agent_pos": (2,), "img": (96, 96, 3)}
+    reference = make_env("pusht-image")
+    robot.connect()
+    robot.begin_episode(5)
+    frames = [reference.reset(seed=5)[0]]
+    actions = [np.array([200.0 + 20 * k, 300.0]) for k in range(4)]
+    seen = []
+    for action in actions:
+        seen.append(robot.get_observation().values)
+        robot.send_action(action)
+        frames.append(reference.step(action)[0])
+    seen.append(robot.get_observation().values)
+    for step, values in enumerate(seen):
+        # The state is current; the frame is two control steps old (the first one repeats).
+        np.testing.assert_array_equal(values["agent_pos"], frames[step]["agent_pos"])
+        np.testing.assert_array_equal(values["img"], frames[max(0, step - 2)]["img"])
+    assert not np.array_equal(seen[4]["img"], frames[4]["img"])
+    robot.disconnect()

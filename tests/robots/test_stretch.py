@@ -302,3 +302,104 @@ def test_ctrl_c_stops_the_stretch_before_the_recording_closes(fake_stretch, tmp_
     assert not any(e[1] == "translate_by" for e in hw.log[first_stop:])
     assert validate_store(tmp_path / "rec.zarr") == []
     assert EpisodeStore.open(tmp_path / "rec.zarr").n_steps == 3
+
+
+class _FakeCapture:
+    """OpenCV's VideoCapture over a fixed BGR test pattern: blue left half, red right."""
+
+    released = False
+
+    def __init__(self, device: object) -> None:
+        self.device = device
+        self.frame = np.zeros((480, 640, 3), dtype=np.uint8)
+        self.frame[:, :320, 0] = 255  # B
+        self.frame[:, 320:, 2] = 255  # R
+
+    def isOpened(self) -> bool:  # noqa: N802 (OpenCV's name)
+        return self.device != "missing"
+
+    def set(self, prop: int, value: float) -> bool:
+        return True
+
+    def read(self) -> tuple[bool, np.ndarray]:
+        return True, self.frame.copy()
+
+    def release(self) -> None:
+        _FakeCapture.released = True
+
+
+@pytest.fixture
+def fake_cv2(monkeypatch: pytest.MonkeyPatch) -> types.ModuleType:
+    cv2 = types.ModuleType("cv2")
+    cv2.VideoCapture = _FakeCapture  # type: ignore[attr-defined]
+    cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT = 3, 4  # type: ignore[attr-defined]
+    cv2.COLOR_BGR2RGB = 4  # type: ignore[attr-defined]
+    cv2.cvtColor = lambda frame, code: frame[..., ::-1]  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "cv2", cv2)
+    monkeypatch.setattr(_FakeCapture, "released", False)
+    return cv2
+
+
+def _camera_config(tmp_path: Path, device: str = "0") -> Path:
+    path = tmp_path / "stretch.yaml"
+    path.write_text(
+        f"driver:\n  camera: {{kind: opencv, name: head, size: [96, 96], device: '{device}'}}\n"
+    )
+    return path
+
+
+def test_the_head_camera_gives_rgb_frames_of_the_policys_size(
+    fake_stretch, fake_cv2, tmp_path: Path
+) -> None:
+    robot = make_robot("stretch", _camera_config(tmp_path))
+    assert robot.spec.observation == {"state": (7,), "head": (96, 96, 3)}
+    robot.connect()
+    reading = robot.get_observation()
+    frame = reading.values["head"]
+    assert frame.shape == (96, 96, 3) and frame.dtype == np.uint8
+    # BGR became RGB: red on the left (the BGR blue), blue on the right.
+    assert tuple(frame[48, 10]) == (0, 0, 255) and tuple(frame[48, 85]) == (255, 0, 0)
+    assert reading.state.shape == (7,)
+    robot.disconnect()
+    assert _FakeCapture.released
+
+
+def test_a_camera_that_will_not_open_stops_the_robot_and_says_so(
+    fake_stretch, fake_cv2, tmp_path: Path
+) -> None:
+    robot = make_robot("stretch", _camera_config(tmp_path, device="missing"))
+    with pytest.raises(RobotError, match="could not open camera 'missing'"):
+        robot.connect()
+    assert ("robot", "stop") in FakeStretch.instances[-1].log
+
+
+def test_a_camera_without_its_package_names_what_to_install(
+    fake_stretch, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setitem(sys.modules, "cv2", None)  # as on a machine without OpenCV
+    robot = make_robot("stretch", _camera_config(tmp_path))
+    with pytest.raises(RobotError, match=r"needs the cv2 package.*pip install"):
+        robot.connect()
+
+
+def test_a_policy_over_the_head_camera_fits_and_one_without_it_is_refused(
+    fake_stretch, fake_cv2, tmp_path: Path
+) -> None:
+    from types import SimpleNamespace
+
+    from vqbet_cli.config import ObservationConfig
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.models.observed import ObservationEncoder
+    from vqbet_cli.models.vision import EncoderConfig
+    from vqbet_cli.robots.interface import check_policy_fits
+
+    robot = make_robot("stretch", _camera_config(tmp_path))
+
+    def policy(camera: str) -> SimpleNamespace:
+        config = ObservationConfig(cameras=[camera], state=["state"], encoder=EncoderConfig())
+        encoder = ObservationEncoder(config, 7)
+        return SimpleNamespace(encoder=encoder, obs_dim=71, action_dim=5, env=None)
+
+    check_policy_fits(robot.spec, policy("head"))
+    with pytest.raises(UsageError, match="reads wrist, which the robot does not observe"):
+        check_policy_fits(robot.spec, policy("wrist"))

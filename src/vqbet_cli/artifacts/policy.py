@@ -22,39 +22,51 @@ from vqbet_cli.artifacts.files import (
     write_manifest,
 )
 from vqbet_cli.artifacts.logs import read_log
-from vqbet_cli.artifacts.runs import POLICY, TOKENIZER, load_run_config, locate_data
+from vqbet_cli.artifacts.runs import (
+    POLICY,
+    TOKENIZER,
+    load_run_config,
+    locate_data,
+    observed_demonstrations,
+)
 from vqbet_cli.artifacts.tokenizer import load_tokenizer, run_tokenizer
-from vqbet_cli.config import RunConfig, VQBeTConfig, dump_yaml, from_dict, load_yaml, to_dict
-from vqbet_cli.data.demonstrations import Demonstrations, load_demonstrations
+from vqbet_cli.config import (
+    ObservationConfig,
+    RunConfig,
+    VQBeTConfig,
+    dump_yaml,
+    from_dict,
+    load_yaml,
+    to_dict,
+)
+from vqbet_cli.data.demonstrations import Demonstrations
 from vqbet_cli.errors import ArtifactError, UsageError
-from vqbet_cli.models.methods import Method, get_method
+from vqbet_cli.models.methods import Method, build_model, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
-from vqbet_cli.models.vqbet import VQBeT
 
 # policy/best/: the best policy `train --eval-every` evaluated; `load_policy(checkpoint="best")`.
 BEST = "best"
 
 
 def _policy_spec(model: torch.nn.Module, demos: Demonstrations, cfg: RunConfig) -> dict:
-    """A policy artefact's config.yaml; VQ-BeT's carries no method key (absent = vqbet)."""
+    """A policy artefact's config.yaml; VQ-BeT's carries no method key (absent = vqbet).
+    A policy with cameras records its observation spec: the parts, their per-step shapes,
+    the encoder and the state parts' width."""
     method = get_method(cfg.method)
     if method.needs_tokenizer:
-        return {
-            "policy": to_dict(model.cfg),
+        spec = {"policy": to_dict(model.cfg), "obs_dim": model.obs_dim}
+    else:
+        spec = {
+            "method": method.name,
+            method.section: to_dict(method.config(cfg)),
             "obs_dim": model.obs_dim,
-            "env": demos.env,
-            "fps": None,
-            "train": to_dict(cfg.train),
+            "action_dim": model.action_dim,
         }
-    return {
-        "method": method.name,
-        method.section: to_dict(method.config(cfg)),
-        "obs_dim": model.obs_dim,
-        "action_dim": model.action_dim,
-        "env": demos.env,
-        "fps": None,
-        "train": to_dict(cfg.train),
-    }
+    if cfg.observation.has_cameras:
+        spec["observation"] = to_dict(cfg.observation)
+        spec["parts"] = {key: list(shape) for key, shape in demos.parts.items()}
+        spec["state_dim"] = demos.obs_dim
+    return {**spec, "env": demos.env, "fps": None, "train": to_dict(cfg.train)}
 
 
 def save_policy(
@@ -113,10 +125,13 @@ def load_policy_model(
                 f"{folder}: trained with tokenizer {str(manifest.get('tokenizer_hash'))[:12]},"
                 f" not the one beside it ({tokenizer_hash[:12]})"
             )
-        model = VQBeT(from_dict(VQBeTConfig, spec["policy"]), int(spec["obs_dim"]), tok)
+        mcfg, action_dim = from_dict(VQBeTConfig, spec["policy"]), tok.action_dim
     else:
         mcfg = from_dict(method.config_class, spec.get(method.section))
-        model = method.build(mcfg, int(spec["obs_dim"]), int(spec["action_dim"]), None, None)
+        action_dim = int(spec["action_dim"])
+    observation = from_dict(ObservationConfig, spec.get("observation"))
+    obs_dim = int(spec.get("state_dim", spec["obs_dim"]))
+    model = build_model(method, mcfg, observation, obs_dim, action_dim, None, tok)
     try:
         model.load_state_dict(load_tensors(Path(folder) / "weights.safetensors"))
     except RuntimeError as exc:
@@ -140,18 +155,25 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
     # A run that keeps a weight average is evaluated and saved as that average.
     weights = folder / AVERAGED_FILE
     tensors = load_tensors(weights if weights.exists() else folder / "model.safetensors")
-    obs_dim = int(tensors["obs_normalizer.mean"].shape[0])
+    from vqbet_cli.envs.registry import camera_env
+
+    cameras = cfg.observation.has_cameras
+    inner = "model." if cameras else ""  # an EncodedModel's method model
+    obs_key = "encoder.state_normalizer.mean" if cameras else "obs_normalizer.mean"
+    obs_dim = int(tensors[obs_key].shape[0])
     data = locate_data(cfg.data, run)
     env = EpisodeStore.open(data).env if data is not None else None
-    info: dict[str, Any] = {"env": env, "checkpoint": step}
+    info: dict[str, Any] = {"env": camera_env(env) if cameras else env, "checkpoint": step}
+    tok = None
     if method.needs_tokenizer:
         tok, tok_manifest = run_tokenizer(run)
-        model = VQBeT(cfg.policy, obs_dim, tok)
+        action_dim = tok.action_dim
         info["tokenizer_hash"] = tok_manifest["content_hash"]
     else:
-        action_dim = int(tensors["action_normalizer.mean"].shape[0])
-        model = method.build(method.config(cfg), obs_dim, action_dim, None, None)
+        action_dim = int(tensors[f"{inner}action_normalizer.mean"].shape[0])
         info["method"] = method.name
+    mcfg = method.config(cfg)
+    model = build_model(method, mcfg, cfg.observation, obs_dim, action_dim, None, tok)
     try:
         model.load_state_dict(tensors)
     except RuntimeError as exc:
@@ -257,7 +279,7 @@ def save_checkpoint_policy(run: Path, step: int | str, folder: Path) -> dict[str
     if get_method(cfg.method).needs_tokenizer:
         tok_hash = read_manifest(Path(run) / TOKENIZER, "tokenizer")["content_hash"]
     return write_step_policy(
-        run, int(step), folder, model, load_demonstrations(cfg.data), tok_hash, cfg
+        run, int(step), folder, model, observed_demonstrations(cfg), tok_hash, cfg
     )
 
 

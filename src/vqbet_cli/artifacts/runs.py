@@ -7,10 +7,14 @@ import re
 import shutil
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vqbet_cli.artifacts.files import atomic_write_text, read_manifest, write_manifest
 from vqbet_cli.config import RunConfig, dump_yaml, from_dict, load_yaml, to_dict
 from vqbet_cli.errors import ArtifactError, UsageError
+
+if TYPE_CHECKING:
+    from vqbet_cli.data.demonstrations import Demonstrations
 
 RUNS_ROOT = Path("runs")
 TOKENIZER, POLICY, EVAL = "tokenizer", "policy", "eval"
@@ -126,3 +130,17 @@ def update_run_manifest(run: Path, **fields: object) -> dict:
         not in ("schema_version", "kind", "package_version", "created", "files", "content_hash")
     }
     return write_manifest(run, "run", {**keep, **fields, "name": Path(run).name})
+
+
+def observed_demonstrations(cfg: RunConfig) -> Demonstrations:
+    """The run's data as its policy observes it: with cameras, their frames and the state
+    parts, recorded as the environment that serves camera observations."""
+    import dataclasses
+
+    from vqbet_cli.data.demonstrations import load_demonstrations
+    from vqbet_cli.envs.registry import camera_env
+
+    demos = load_demonstrations(cfg.data, cfg.observation)
+    if cfg.observation.has_cameras:
+        demos = dataclasses.replace(demos, env=camera_env(demos.env))
+    return demos

@@ -111,7 +111,9 @@ def benchmark(
     report = {
         "policy": str(policy),
         "shapes": {
+            # With cameras: the features per step the encoder gives the model.
             "obs_dim": reference.obs_dim,
+            "cameras": list(reference.encoder.cameras) if reference.encoder is not None else [],
             "action_dim": reference.action_dim,
             "obs_window": reference.obs_window,
             "chunk": reference.chunk,
@@ -174,5 +176,11 @@ def _print_table(report: dict[str, Any]) -> None:
         out.print(
             f"vqbet: bare GPT forward p50 {vq['gpt_forward_ms_p50']:.2f} ms; whole act()"
             f" {vq['act_over_gpt_forward']:.2f}x of it",
+            highlight=False,
+        )
+    if "encoder_ms_p50" in vq:
+        out.print(
+            f"vqbet: one encoder pass (every camera and the state, one step) p50 "
+            f"{vq['encoder_ms_p50']:.2f} ms",
             highlight=False,
         )

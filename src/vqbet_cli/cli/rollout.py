@@ -121,6 +121,7 @@ def check_video_target(path: Path, force: bool) -> None:
 def _write_store(dest: Path, force: bool, env: str, policy: str | None, results: list) -> None:
     import numpy as np
 
+    from vqbet_cli import observations
     from vqbet_cli.artifacts.files import atomic_directory
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import get_spec
@@ -133,12 +134,16 @@ def _write_store(dest: Path, force: bool, env: str, policy: str | None, results:
             fps=get_spec(env).fps,
             obs_keys=["obs"],
             action_keys=["action"],
+            image_keys=observations.image_keys(observations.episode_arrays(results[0].obs[:1]))
+            if results and results[0].obs
+            else (),
             attrs={"source": {"format": "rollout", "policy": policy}},
         ) as store,
     ):
         for episode in results:
             data = {
-                "obs": np.stack(episode.obs),
+                # With named parts (cameras), each part under its name beside `obs`.
+                **observations.episode_arrays(episode.obs),
                 "action": np.stack(episode.actions),
                 "reward": np.asarray(episode.rewards, dtype=np.float32),
             }

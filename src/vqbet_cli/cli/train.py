@@ -72,6 +72,12 @@ def train(
     precision: str = typer.Option(
         None, "--precision", help="fp32, or bf16 for mixed precision (default: config's)."
     ),
+    cameras: str = typer.Option(
+        None, "--cameras", help="Camera keys the policy sees, comma-separated (img,wrist)."
+    ),
+    state: str = typer.Option(
+        None, "--state", help="State keys beside the cameras, comma-separated (agent_pos)."
+    ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
@@ -100,7 +106,15 @@ def train(
             "eval_seed": eval_seed,
             "precision": precision,
         },
+        observation={"cameras": _keys(cameras), "state": _keys(state)},
     )
+
+
+def _keys(listed: str | None) -> list[str] | None:
+    """A comma-separated option's keys (None where the option was not given)."""
+    if listed is None:
+        return None
+    return [key.strip() for key in listed.split(",") if key.strip()]
 
 
 def run_stages(
@@ -130,6 +144,7 @@ def run_stages(
         save_run_config,
     )
     from vqbet_cli.cli.runopts import build_config, resolve_run
+    from vqbet_cli.data.demonstrations import fit_observation
     from vqbet_cli.errors import UsageError
     from vqbet_cli.train.lock import run_lock
 
@@ -145,6 +160,7 @@ def run_stages(
     cfg = build_config(run, data, config, overrides)
     if method is not None:
         cfg = dataclasses.replace(cfg, method=method)
+    cfg = dataclasses.replace(cfg, observation=fit_observation(cfg.observation, cfg.data))
     chosen = get_method(cfg.method)
     if stage == "vq" and not chosen.needs_tokenizer:
         raise UsageError(
@@ -155,7 +171,7 @@ def run_stages(
     cfg = dataclasses.replace(cfg, **{chosen.section: chosen.config(cfg)})
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
-        _check_eval_env(cfg.data)
+        _check_eval_env(cfg.data, cfg.observation.has_cameras)
     if stage in ("gpt", "all"):
         from vqbet_cli.device import resolve_device
         from vqbet_cli.train.precision import check_precision
@@ -229,12 +245,14 @@ def _requested_method(method: str | None, config: Path | None, run: Path | None)
     return "vqbet"
 
 
-def _check_eval_env(data: str) -> None:
+def _check_eval_env(data: str, cameras: bool) -> None:
     # Refused before any stage trains, not when the first evaluation comes.
     from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.envs.registry import camera_env
     from vqbet_cli.train.evaluation import evaluation_env
 
-    evaluation_env(EpisodeStore.open(data).env)
+    env = EpisodeStore.open(data).env
+    evaluation_env(camera_env(env) if cameras else env)
 
 
 def _print_tokenizer(metrics: dict[str, Any]) -> None:

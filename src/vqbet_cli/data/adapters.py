@@ -20,3 +20,6 @@ class ImportAdapter:
     recognises: Callable[[Any], bool]
     # One episode's arrays -> its observation, stored as `obs`.
     observation: Callable[[Mapping[str, Any]], Any]
+    # One episode's arrays -> further observation parts, stored under their names (the
+    # proprioception a camera policy reads beside its frames).
+    parts: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from vqbet_cli.config import RunConfig
+from vqbet_cli.config import ObservationConfig, RunConfig
 from vqbet_cli.data.store import EpisodeStore, episode_starts
 from vqbet_cli.data.windows import window_step_indices
 from vqbet_cli.errors import DataError
@@ -24,6 +24,11 @@ class Demonstrations:
     fingerprint: str
     env: str | None
     path: str
+    # With cameras (ObservationConfig): each camera's frames (N, H, W, 3) uint8, decoded
+    # once and kept as they are stored; `obs` then holds the state parts side by side.
+    frames: dict[str, np.ndarray] = field(default_factory=dict)
+    # The observation parts' names and per-step shapes, in the order the policy reads them.
+    parts: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
     @property
     def n_episodes(self) -> int:
@@ -54,26 +59,103 @@ def role_key(store: EpisodeStore, role: str, fallback: str) -> str:
     raise DataError(f"{store.path}: no {role} key (attribute {role}_keys, or a key '{fallback}')")
 
 
-def load_demonstrations(path: Path | str) -> Demonstrations:
-    """Read a store's observation and action keys, refusing non-finite values."""
+def load_demonstrations(
+    path: Path | str, observation: ObservationConfig | None = None
+) -> Demonstrations:
+    """Read a store's observation and action keys, refusing non-finite values.
+
+    `observation` with cameras: its camera keys' frames and its state keys instead of the
+    store's observation key (the tokenizer stage, which needs actions only, passes none)."""
     store = EpisodeStore.open(path)
-    obs_key, action_key = role_key(store, "obs", "obs"), role_key(store, "action", "action")
-    arrays = {}
-    for key in (obs_key, action_key):
-        value = store.read(key).astype(np.float32)
-        value = value.reshape(len(value), -1)
-        bad = ~np.isfinite(value).all(axis=1)
-        if bad.any():
-            raise DataError(f"{path}: data/{key} holds NaN or inf at step {int(np.argmax(bad))}")
-        arrays[key] = value
+    action_key = role_key(store, "action", "action")
+    actions = _finite_rows(store, action_key, path)
+    if observation is None or not observation.has_cameras:
+        obs_key = role_key(store, "obs", "obs")
+        obs = _finite_rows(store, obs_key, path)
+        frames: dict[str, np.ndarray] = {}
+        parts = {obs_key: (obs.shape[1],)}
+    else:
+        fit_observation(observation, path)
+        frames = {key: _camera_frames(store, key, path) for key in observation.cameras}
+        states = [_finite_rows(store, key, path) for key in observation.state]
+        obs = (
+            np.concatenate(states, axis=1)
+            if states
+            else np.zeros((store.n_steps, 0), dtype=np.float32)
+        )
+        parts = {key: tuple(value.shape[1:]) for key, value in frames.items()}
+        parts.update({key: (s.shape[1],) for key, s in zip(observation.state, states, strict=True)})
     return Demonstrations(
-        obs=arrays[obs_key],
-        actions=arrays[action_key],
+        obs=obs,
+        actions=actions,
         episode_ends=store.episode_ends,
         fingerprint=store.fingerprint(),
         env=store.env,
         path=str(path),
+        frames=frames,
+        parts=parts,
     )
+
+
+def fit_observation(observation: ObservationConfig, path: Path | str) -> ObservationConfig:
+    """`observation` checked against a store: every camera key holds uint8 frames of one
+    size (which becomes the encoder's `image_size`), every state key exists; one clear
+    refusal otherwise. Without cameras it is returned as it is."""
+    import dataclasses
+
+    if not observation.has_cameras:
+        return observation
+    store = EpisodeStore.open(path)
+    sizes = {}
+    for key in observation.cameras:
+        if key not in store.keys:
+            images = ", ".join(store.role("image")) or "none"
+            raise DataError(f"{path}: no camera key '{key}' (image keys: {images})")
+        array = store.array(key)
+        if array.dtype != np.uint8 or array.ndim != 4 or array.shape[-1] != 3:
+            raise DataError(
+                f"{path}: data/{key} is not a camera's frames: {array.dtype} of shape "
+                f"{tuple(array.shape[1:])} per step (expected uint8 H x W x 3)"
+            )
+        sizes[key] = tuple(int(side) for side in array.shape[1:3])
+    if len(set(sizes.values())) > 1:
+        listed = ", ".join(f"{k} {h}x{w}" for k, (h, w) in sizes.items())
+        raise DataError(f"{path}: the cameras' frames differ in size ({listed}); one encoder size")
+    for key in observation.state:
+        if key not in store.keys:
+            raise DataError(f"{path}: no state key '{key}' (keys: {', '.join(store.keys)})")
+    size = next(iter(sizes.values()))
+    encoder = observation.encoder
+    if encoder.crop > min(size):
+        raise DataError(
+            f"{path}: frames are {size[0]}x{size[1]}, smaller than the encoder's crop "
+            f"{encoder.crop} (set observation.encoder.crop)"
+        )
+    return dataclasses.replace(observation, encoder=dataclasses.replace(encoder, image_size=size))
+
+
+def _finite_rows(store: EpisodeStore, key: str, path: Path | str) -> np.ndarray:
+    """One key's steps as float32 rows (N, D), refusing NaN and inf and a short array."""
+    _check_length(store, key, path)
+    value = store.read(key).astype(np.float32)
+    value = value.reshape(len(value), -1)
+    bad = ~np.isfinite(value).all(axis=1)
+    if bad.any():
+        raise DataError(f"{path}: data/{key} holds NaN or inf at step {int(np.argmax(bad))}")
+    return value
+
+
+def _camera_frames(store: EpisodeStore, key: str, path: Path | str) -> np.ndarray:
+    """One camera's frames (N, H, W, 3) uint8, as stored: decoded once, never converted
+    (`fit_observation` has checked the key)."""
+    _check_length(store, key, path)
+    return store.read(key)
+
+
+def _check_length(store: EpisodeStore, key: str, path: Path | str) -> None:
+    steps = store.array(key).shape[0]
+    if steps != store.n_steps:
+        raise DataError(f"{path}: data/{key} has {steps} steps, the episodes have {store.n_steps}")
 
 
 def episode_pool(n_episodes: int, fraction: float, seed: int) -> np.ndarray:

@@ -101,7 +101,8 @@ def import_diffusion_policy(
             for key in image_keys:
                 episode[key] = as_pixels(episode[key], f"{source}: data/{key}", index)
             if adapter is not None:
-                episode = {"obs": adapter.observation(episode), **episode}
+                parts = dict(adapter.parts(episode)) if adapter.parts is not None else {}
+                episode = {"obs": adapter.observation(episode), **parts, **episode}
             out.append_episode(episode)
             if progress:
                 progress(index + 1, src.n_episodes)

@@ -18,7 +18,10 @@ from vqbet_cli.errors import UnknownNameError
 
 _PACKAGES = (pusht, blockpush, kitchen)
 
-ENVS: dict[str, EnvSpec] = {package.SPEC.name: package.SPEC for package in _PACKAGES}
+# A package may register several entries (`SPECS`: one per observation mode).
+ENVS: dict[str, EnvSpec] = {
+    spec.name: spec for package in _PACKAGES for spec in getattr(package, "SPECS", (package.SPEC,))
+}
 
 
 def get_spec(name: str) -> EnvSpec:
@@ -30,6 +33,13 @@ def get_spec(name: str) -> EnvSpec:
 def make_env(name: str, **kwargs: Any) -> Any:
     """Construct a registered environment by its registry name."""
     return get_spec(name).make(**kwargs)
+
+
+def camera_env(name: str | None) -> str | None:
+    """The environment a policy trained on `name`'s camera frames runs in: the entry that
+    serves `name`'s task with camera observations, else `name` itself."""
+    spec = ENVS.get(name) if name is not None else None
+    return spec.camera_env if spec is not None and spec.camera_env else name
 
 
 def env_names() -> list[str]:

@@ -72,10 +72,19 @@ class EnvSpec:
     # Resident memory of one more instance, in MB (benchmarks/performance/env_memory.py):
     # sizes `vqbet eval`'s default batch (evaluate/budget.py). None: not measured, not capped.
     memory_mb: float | None = None
+    # Keyword arguments of the environment's class that make this entry (an observation
+    # mode of a class another entry shares).
+    options: Mapping[str, Any] = field(default_factory=dict)
+    # The registered environment that serves this one's task with camera observations:
+    # where policies trained on this environment's frames are evaluated.
+    camera_env: str | None = None
+    # For an environment observed through cameras: recorded states (T, S) -> the vectors
+    # (T, O) its plot scene draws, so evaluations record states rather than frames.
+    plot_states: Callable[[Any], Any] | None = None
 
     def make(self, **kwargs: Any) -> Any:
         """A new instance of the environment."""
-        return self.env_class()(**kwargs)
+        return self.env_class()(**{**self.options, **kwargs})
 
     @property
     def fps(self) -> float | None:

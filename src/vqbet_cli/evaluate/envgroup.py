@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from vqbet_cli import observations
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import VqbetError
 
@@ -168,10 +169,11 @@ class EnvGroup:
         for conn in self._conns:
             _answer(conn)
 
-    def reset(self, seeds: list[int]) -> tuple[np.ndarray, list[np.ndarray | None]]:
-        """First observations (n, O) and frames of every row, env row i seeded seeds[i]."""
+    def reset(self, seeds: list[int]) -> tuple[observations.Batch, list[np.ndarray | None]]:
+        """First observations (n, O), or {part: (n, ...)} for named parts, and frames of
+        every row, env row i seeded seeds[i]."""
         by_row = self._call("reset", {row: seed for row, seed in enumerate(seeds)}, ())
-        obs = np.stack([by_row[row][0] for row in range(self.n)])
+        obs = observations.stack([by_row[row][0] for row in range(self.n)])
         return obs, [by_row[row][1] for row in range(self.n)]
 
     def step(self, rows: list[int], actions: np.ndarray, record: bool = False) -> list[StepResult]:

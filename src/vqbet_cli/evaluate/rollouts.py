@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from vqbet_cli import observations
 from vqbet_cli.envs.registry import make_env
 from vqbet_cli.errors import UsageError
 from vqbet_cli.evaluate.envgroup import EnvGroup, StepResult, scalar_info
@@ -148,18 +149,18 @@ def _run_batch(
             for k, (row, result) in enumerate(zip(active, steps, strict=True)):
                 episode = episodes[row]
                 step_codes = None if codes is None else codes[k]
-                _record_step(episode, kept, obs[k], actions[k], step_codes, result, score_key)
+                _record_step(episode, kept, obs, k, actions[k], step_codes, result, score_key)
                 if result.frame is not None:
                     episode.frames.append(result.frame)
                 episode.steps += 1
                 episode.record_info(result.info)
-                obs[k] = result.obs
+                observations.set_row(obs, k, result.obs)
                 if not (result.terminated or result.truncated):
                     keep.append(k)
             if len(keep) < len(active):
                 # Finished episodes drop out of the batch, in the envs and in the policy.
                 active = [active[k] for k in keep]
-                obs = obs[keep]
+                obs = observations.take(obs, keep)
                 report(len(seeds) - len(active))
                 if active:
                     policy.keep_rows(keep)
@@ -169,15 +170,16 @@ def _run_batch(
 def _record_step(
     episode: Episode,
     kept: frozenset[str],
-    obs: np.ndarray,
+    obs: observations.Batch,
+    k: int,
     action: np.ndarray,
     codes: np.ndarray | None,
     result: StepResult,
     score_key: str,
 ) -> None:
-    """Append what `kept` names of one step to the episode's lists."""
+    """Append what `kept` names of one step (row `k` of the batch) to the episode's lists."""
     if "obs" in kept:
-        episode.obs.append(obs.copy())
+        episode.obs.append(observations.row(obs, k))
     if "actions" in kept:
         episode.actions.append(action.copy())
     if "codes" in kept and codes is not None:

@@ -106,12 +106,16 @@ def evaluate_policy(
         batch = options.batch
     timing = Timing()
     start = time.perf_counter()
+    # The plots need each step's observation (or, for camera observations, its state);
+    # nothing else per step is kept.
+    from vqbet_cli.envs.registry import get_spec
+
+    traced = "states" if get_spec(env).plot_states is not None else "obs"
     episodes = run_episodes(
         policy,
         env,
         seeds,
-        # The plots need each step's observation; nothing else per step is kept.
-        record=("obs",) if plots else False,
+        record=(traced,) if plots else False,
         batch_size=batch,
         workers=options.workers,
         progress=progress,
@@ -178,6 +182,15 @@ def find_data_side(
     return side
 
 
+def _traced(spec: Any, episode: Any) -> Any:
+    """The vectors an episode's plot draws: its observations, or its states' (cameras)."""
+    import numpy as np
+
+    if spec.plot_states is not None:
+        return spec.plot_states(np.stack(episode.states))
+    return np.stack(episode.obs)
+
+
 def _write(
     folder: Path,
     policy: Policy,
@@ -188,7 +201,6 @@ def _write(
     plots: bool,
 ) -> None:
     """metrics.json, the plots and report.md in `folder`, each file written atomically."""
-    import numpy as np
 
     from vqbet_cli import __version__
     from vqbet_cli.artifacts.files import atomic_write_text, sha256_file
@@ -201,12 +213,13 @@ def _write(
         from vqbet_cli.evaluate.plots import Trajectory, write_eval_plots
 
         outcomes = episode_outcomes(env, episodes)
+        spec = get_spec(env)
         trajectories = [
-            Trajectory(np.stack(e.obs), label)
+            Trajectory(_traced(spec, e), label)
             for e, label in zip(episodes, outcomes, strict=True)
-            if e.obs
+            if e.obs or e.states
         ]
-        score_key = get_spec(env).score
+        score_key = spec.score
         scores = [float(e.final_info.get(score_key, 0.0)) for e in episodes]
         written = write_eval_plots(
             env,

@@ -17,7 +17,14 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from vqbet_cli.config import BCConfig, BeTConfig, DiffusionConfig, RunConfig, VQBeTConfig
+from vqbet_cli.config import (
+    BCConfig,
+    BeTConfig,
+    DiffusionConfig,
+    ObservationConfig,
+    RunConfig,
+    VQBeTConfig,
+)
 from vqbet_cli.errors import NotAvailableError, UnknownNameError
 
 if TYPE_CHECKING:
@@ -158,6 +165,36 @@ METHODS: dict[str, Method] = {
     "diffusion-c": _diffusion_method("diffusion-c", "conv"),
     "diffusion-t": _diffusion_method("diffusion-t", "transformer"),
 }
+
+
+def build_model(
+    method: Method,
+    mcfg: Any,
+    observation: ObservationConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+) -> nn.Module:
+    """A method's model for a run's observation: over one state vector of `obs_dim`
+    numbers, or, with cameras, behind an `ObservationEncoder` whose state parts hold
+    `obs_dim` numbers (`fit.obs` then holds those state rows)."""
+    if not observation.has_cameras:
+        return method.build(mcfg, obs_dim, action_dim, fit, tokenizer)
+    import numpy as np
+
+    from vqbet_cli.models.normalize import Normalizer
+    from vqbet_cli.models.observed import EncodedModel, ObservationEncoder, identity_normalizer
+
+    encoder = ObservationEncoder(observation, obs_dim)
+    inner_fit = None
+    if fit is not None:
+        encoder.state_normalizer.load_state_dict(Normalizer.fit(fit.obs).state_dict())
+        features = np.zeros((1, encoder.output_dim), dtype=np.float32)
+        inner_fit = FitData(obs=features, actions=fit.actions, chunks=fit.chunks)
+    model = method.build(mcfg, encoder.output_dim, action_dim, inner_fit, tokenizer)
+    identity_normalizer(model)
+    return EncodedModel(encoder, model)
 
 
 def method_names() -> list[str]:

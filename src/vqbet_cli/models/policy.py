@@ -90,10 +90,18 @@ class Policy:
         dtype: str = DEFAULT_INFERENCE_DTYPE,
     ) -> None:
         from vqbet_cli.device import resolve_device
+        from vqbet_cli.models.observed import EncodedModel
 
         self.dtype = inference_dtype(dtype)
         self.device = resolve_device(device)
         self._on_cpu = self.device.type == "cpu"
+        # A policy over named parts (cameras, state) encodes each step's parts once into
+        # features and keeps the window of features; its method's model reads those.
+        self.encoder: Any = None
+        if isinstance(model, EncodedModel):
+            self.encoder = copy.deepcopy(model.encoder).eval().to(self.device, self.dtype)
+            self.encoder.requires_grad_(False)
+            model = model.model
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
         self.model = copy.deepcopy(model).eval().to(self.device, self.dtype)
         # Nothing here is trained: without gradients the traced graph needs no inference-mode
@@ -261,8 +269,42 @@ class Policy:
                 f" got named parts ({', '.join(sorted(map(str, obs)))})"
             )
 
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (B, A) for one observation of each environment (B, O)."""
+    def act_batch(self, obs: np.ndarray | Mapping[str, np.ndarray]) -> np.ndarray:
+        """Actions (B, A) for one observation of each environment: (B, O) numbers, or for a
+        policy over named parts {part: (B, ...)} (each camera's (B, H, W, 3) uint8 images,
+        each state part's (B, D) numbers)."""
+        if self.encoder is not None:
+            self._push_history(self._features(obs))
+        else:
+            self._push_history(self._checked_vector(obs))
+        if self.sampling.chunk_mode == "receding":
+            return self._act_receding()
+        chunks = self._predict()
+        self._step += 1
+        if self.chunk == 1:
+            return chunks[:, 0].astype(np.float32)
+        # Closed loop: this step's action is the mean of every prediction made for it.
+        sums = self._sums
+        sums += chunks
+        self._filled = min(self._filled + 1, self.chunk)
+        action = (sums[:, 0] / self._filled).astype(np.float32)
+        sums[:, :-1] = sums[:, 1:]
+        sums[:, -1] = 0.0
+        return action
+
+    def _features(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The newest step's features (B, F): one encoder pass per camera, for this step
+        only (the window's earlier steps keep theirs in the history)."""
+        frames, state = self.encoder.split(obs, self.batch_size)
+        with torch.inference_mode():
+            features = self.encoder(
+                {camera: _tensor(images) for camera, images in frames.items()},
+                self._to_device(torch.from_numpy(state)),
+            )
+        return self._to_numpy(features)
+
+    def _checked_vector(self, obs: np.ndarray) -> np.ndarray:
+        """One observation vector per row (B, O) as float32, or one clear refusal."""
         self._refuse_named_parts(obs)
         # Through float32 first: the observations the policy was trained on were float32.
         obs = np.asarray(obs, dtype=np.float32)
@@ -278,21 +320,7 @@ class Policy:
                 f"expected observations of shape ({self.batch_size}, {self.obs_dim}),"
                 f" got {tuple(obs.shape)}; call reset(batch_size) first"
             )
-        self._push_history(obs)
-        if self.sampling.chunk_mode == "receding":
-            return self._act_receding()
-        chunks = self._predict()
-        self._step += 1
-        if self.chunk == 1:
-            return chunks[:, 0].astype(np.float32)
-        # Closed loop: this step's action is the mean of every prediction made for it.
-        sums = self._sums
-        sums += chunks
-        self._filled = min(self._filled + 1, self.chunk)
-        action = (sums[:, 0] / self._filled).astype(np.float32)
-        sums[:, :-1] = sums[:, 1:]
-        sums[:, -1] = 0.0
-        return action
+        return obs
 
     def _act_receding(self) -> np.ndarray:
         horizon = self.sampling.action_horizon
@@ -312,12 +340,23 @@ class Policy:
             self._history[:, :-1] = self._history[:, 1:]
             self._history[:, -1] = obs
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The action (A,) for one environment's observation (O,)."""
-        self._refuse_named_parts(obs)
+    def act(self, obs: np.ndarray | Mapping[str, np.ndarray]) -> np.ndarray:
+        """The action (A,) for one environment's observation: (O,) numbers, or named
+        parts {part: one step's value} for a policy over parts."""
         if self.batch_size != 1:
             self.reset(1)
+        if self.encoder is not None and isinstance(obs, Mapping):
+            return self.act_batch({name: np.asarray(value)[None] for name, value in obs.items()})[0]
+        self._refuse_named_parts(obs)
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
+
+
+def _tensor(images: Any) -> Any:
+    """A camera's images as a tensor sharing their memory where they are a numpy array (the
+    encoder checks dtype and shape, and says what is wrong)."""
+    return (
+        torch.from_numpy(np.ascontiguousarray(images)) if isinstance(images, np.ndarray) else images
+    )
 
 
 def _numpy_dtype(dtype: torch.dtype) -> type:

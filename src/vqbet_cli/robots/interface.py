@@ -54,13 +54,64 @@ class Observation:
 
     @property
     def state(self) -> np.ndarray:
-        return self.values[STATE_KEY]
+        """The flat state; for a robot observed as named parts, its non-image parts
+        concatenated in order (what a recording stores as `obs`)."""
+        if STATE_KEY in self.values:
+            return self.values[STATE_KEY]
+        parts = [
+            np.asarray(v, dtype=np.float32).reshape(-1)
+            for v in self.values.values()
+            if np.asarray(v).dtype != np.uint8
+        ]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
+
+
+def policy_input(obs: Observation, policy: Any) -> Any:
+    """What the policy reads of a reading: its named parts (cameras and state parts, for a
+    policy over parts), else the flat state."""
+    if getattr(policy, "encoder", None) is not None:
+        return obs.values
+    return obs.state
+
+
+def _part_problems(spec: RobotSpec, encoder: Any) -> list[str]:
+    """How a robot's named observation fails a policy over parts (cameras, state)."""
+    problems = []
+    missing = [name for name in encoder.part_names if name not in spec.observation]
+    if missing:
+        problems.append(
+            f"the policy reads {', '.join(missing)}, which the robot does not observe "
+            f"(it has: {', '.join(spec.observation) or 'none'})"
+        )
+        return problems
+    height, width = encoder.images.config.image_size
+    for camera in encoder.cameras:
+        if tuple(spec.observation[camera]) != (height, width, 3):
+            problems.append(
+                f"camera '{camera}' gives {spec.observation[camera]} frames, the policy "
+                f"takes ({height}, {width}, 3)"
+            )
+    state = sum(int(np.prod(spec.observation[key])) for key in encoder.state_keys)
+    if state != encoder.state_dim:
+        problems.append(
+            f"the policy reads {encoder.state_dim} state numbers ({', '.join(encoder.state_keys)})"
+            f", the robot gives {state}"
+        )
+    return problems
 
 
 def check_policy_fits(spec: RobotSpec, policy: Any) -> None:
     """Refuse, before anything moves, a policy whose shapes or environment differ."""
     problems = []
-    if spec.state_dim != policy.obs_dim:
+    encoder = getattr(policy, "encoder", None)
+    if encoder is not None:
+        problems += _part_problems(spec, encoder)
+    elif STATE_KEY not in spec.observation:
+        problems.append(
+            f"the policy reads {policy.obs_dim} observation numbers, the robot gives named "
+            f"parts ({', '.join(spec.observation)})"
+        )
+    elif spec.state_dim != policy.obs_dim:
         problems.append(
             f"the policy reads {policy.obs_dim} observation numbers, "
             f"the robot gives {spec.state_dim}"

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.errors import UsageError
-from vqbet_cli.robots.interface import Robot
+from vqbet_cli.robots.interface import STATE_KEY, Robot, policy_input
 from vqbet_cli.robots.recording import STOP_REASONS, Recording, RecordingError, StepLog
 from vqbet_cli.robots.watchdog import Watchdog
 
@@ -295,8 +295,16 @@ def _warm_up(policy: Any, robot: Robot) -> None:
     """Untimed predictions: the policy builds and optimises its fast path (the graph
     executor specialises over its first calls) before the clock runs."""
     policy.reset(1)
+    spec = robot.spec
+    if STATE_KEY in spec.observation:
+        blank: Any = np.zeros(spec.state_dim, dtype=np.float32)
+    else:  # named parts: blank frames (uint8) and zero state parts
+        blank = {
+            name: np.zeros(shape, dtype=np.uint8 if len(shape) == 3 else np.float32)
+            for name, shape in spec.observation.items()
+        }
     for _ in range(WARM_UP_CALLS):
-        policy.act(np.zeros(robot.spec.state_dim, dtype=np.float32))
+        policy.act(blank)
 
 
 def _run_episode(
@@ -335,7 +343,7 @@ def _run_episode(
         stale_in_row = stale_in_row + 1 if obs.stale else 0
         _check_reading(obs.state, stale_in_row, cfg, episode, summary)
         t0 = clock()
-        wanted = np.asarray(policy.act(obs.state), dtype=np.float64)
+        wanted = np.asarray(policy.act(policy_input(obs, policy)), dtype=np.float64)
         inference = clock() - t0
         watchdog.beat()
         if watchdog.fired:
@@ -386,6 +394,7 @@ def _run_episode(
             late=late,
             frames=obs.frames,
             stale=obs.stale,
+            parts={k: v for k, v in obs.values.items() if k != STATE_KEY},
         )
         episode.add(step)
         summary.note_step(step)

@@ -21,6 +21,7 @@ import numpy as np
 from vqbet_cli.artifacts.files import ensure_writable_target, naming, replace_path
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import VqbetError
+from vqbet_cli.observations import image_keys
 
 # Why an episode ended, stored per episode as an integer (`meta/stop_reason`). New reasons
 # are appended, so the integers in older recordings keep their meaning.
@@ -59,6 +60,9 @@ class StepLog:
     late: bool
     frames: dict[str, np.ndarray] = field(default_factory=dict)
     stale: bool = False  # the driver repeated an earlier reading
+    # A policy over named parts: each part it saw (camera images, state parts), recorded
+    # under its own name so the recording trains with the same observation spec.
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def episode_arrays(steps: list[StepLog]) -> dict[str, np.ndarray]:
@@ -75,6 +79,8 @@ def episode_arrays(steps: list[StepLog]) -> dict[str, np.ndarray]:
         "period_ms": np.array([s.period_ms for s in steps], dtype=np.float32),
         "limit_hits": np.array([s.limit_hits for s in steps], dtype=np.int32),
     }
+    for name in steps[0].parts:
+        data[name] = np.stack([s.parts[name] for s in steps])
     for name in steps[0].frames:
         data[f"camera_{name}"] = np.stack([s.frames[name] for s in steps])
     return data
@@ -163,7 +169,7 @@ class DeployRecording:
                 fps=target.hz,
                 obs_keys=["obs"],
                 action_keys=["action"],
-                image_keys=sorted(k for k in data if k.startswith("camera_")),
+                image_keys=image_keys(data),
                 attrs={
                     "source": "vqbet deploy",
                     "stop_reasons": list(STOP_REASONS),

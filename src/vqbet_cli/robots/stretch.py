@@ -9,8 +9,12 @@ Joint targets are clamped to the configured ranges from the current joint state,
 base's travel from where the episode began is bounded, before anything is sent.
 
 The observation `state` is 7 numbers: base x, y, theta (odometry), lift, arm, wrist yaw and
-gripper position. `stretch_body` is imported only on this path: on a machine that is not a
-configured Stretch its import fails in several ways (see `import_stretch_body`).
+gripper position. With the `camera` option, each reading also holds the head camera's RGB
+frame under `camera.name` (default `head`), at the size the policy reads (`camera.size`),
+from a RealSense (pyrealsense2, the head's D435i) or any camera OpenCV opens: a policy over
+named parts then sees `head` beside `state`, and `deploy --record` stores the frames.
+`stretch_body` is imported only on this path: on a machine that is not a configured Stretch
+its import fails in several ways (see `import_stretch_body`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.errors import RobotError, UsageError
+from vqbet_cli.robots.cameras import CameraConfig, open_camera
 from vqbet_cli.robots.interface import STATE_KEY, Observation, Robot, RobotSpec, now
 from vqbet_cli.robots.safety import RobotConfig, SafetyLimiter
 
@@ -42,6 +47,8 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "lift_speed": 0.05,
     "arm_speed": 0.05,
     "wrist_speed": 0.5,
+    # The head camera: null (none), or {kind: realsense | opencv, name, size, device, fps}.
+    "camera": None,
 }
 
 
@@ -89,12 +96,26 @@ class StretchRobot(Robot):
             joint: _range(options[f"{joint}_range"], joint)
             for joint in ("lift", "arm", "wrist_yaw")
         }
+        observation: dict[str, tuple[int, ...]] = {STATE_KEY: (len(STATE_NAMES),)}
+        cameras: dict[str, tuple[int, int, int]] = {}
+        self.camera_config: CameraConfig | None = None
+        self.camera_name = "head"
+        if options["camera"] is not None:
+            camera = dict(options["camera"])
+            self.camera_name = str(camera.pop("name", "head"))
+            if self.camera_name == STATE_KEY:
+                raise UsageError(f"the camera cannot be named '{STATE_KEY}'")
+            self.camera_config = CameraConfig.from_options(camera)
+            cameras[self.camera_name] = (*self.camera_config.size, 3)
+            observation.update(cameras)
         self._spec = RobotSpec(
             name="stretch",
-            observation={STATE_KEY: (len(STATE_NAMES),)},
+            observation=observation,
             action_dim=len(ACTION_NAMES),
             action_names=ACTION_NAMES,
+            cameras=cameras,
         )
+        self._camera: Any = None
         super().__init__(SafetyLimiter(config.limits, len(ACTION_NAMES), ACTION_NAMES))
         self._robot: Any = None
         self._base_start: np.ndarray | None = None
@@ -117,10 +138,20 @@ class StretchRobot(Robot):
         if homed is not None and not homed():
             _quietly_stop(robot)
             raise RobotError("Stretch is not homed: run `stretch_robot_home.py` first")
+        if self.camera_config is not None:
+            try:
+                self._camera = open_camera(self.camera_config)
+            except BaseException:
+                _quietly_stop(robot)
+                raise
         self._robot = robot
 
     def _disconnect(self) -> None:
         robot, self._robot = self._robot, None
+        camera, self._camera = self._camera, None
+        if camera is not None:
+            with contextlib.suppress(Exception):
+                camera.close()
         if robot is not None:
             robot.stop()  # stretch_body's shutdown: stops motion, closes the devices
 
@@ -147,7 +178,10 @@ class StretchRobot(Robot):
     def _read(self) -> Observation:
         joints = self.joints()
         state = np.array([joints[name] for name in STATE_NAMES], dtype=np.float32)
-        return Observation({STATE_KEY: state}, now())
+        values = {STATE_KEY: state}
+        if self._camera is not None:
+            values[self.camera_name] = self._camera.read()
+        return Observation(values, now())
 
     def begin_episode(self, seed: int) -> None:
         super().begin_episode(seed)

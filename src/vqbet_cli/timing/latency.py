@@ -29,19 +29,34 @@ class LatencySubject:
 
     act: Callable[[], Any]
     forward: Callable[[], Any] | None
+    # A policy over named parts: one encoder pass over one step's cameras and state.
+    encode: Callable[[], Any] | None = None
 
 
 def latency_subject(policy: Any) -> LatencySubject:
     """A policy's timed calls; resets it to batch 1."""
-    scale = measure.obs_scale(policy.model)
-    stream = measure.observations(policy.obs_dim, measure.WARMUP + measure.LATENCY_CALLS, scale)
+    stream = measure.policy_observations(policy, measure.WARMUP + measure.LATENCY_CALLS)
     position = itertools.count()
     policy.reset(1)
 
     def act() -> None:
         policy.act(stream[next(position) % len(stream)])
 
-    return LatencySubject(act=act, forward=_gpt_forward_call(policy, scale))
+    scale = measure.obs_scale(policy.model)
+    return LatencySubject(
+        act=act, forward=_gpt_forward_call(policy, scale), encode=_encoder_call(policy, stream[0])
+    )
+
+
+def _encoder_call(policy: Any, step: Any) -> Callable[[], Any] | None:
+    """One encoder pass of a policy over named parts, on one step, as act() runs it."""
+    encoder = policy.encoder
+    if encoder is None:
+        return None
+    frames, state = encoder.split(measure.batch_of([step]), 1)
+    images = {camera: torch.from_numpy(value).to(policy.device) for camera, value in frames.items()}
+    state_t = torch.from_numpy(state).to(policy.device)
+    return lambda: encoder(images, state_t)
 
 
 def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
@@ -70,14 +85,16 @@ def interleaved_latency(
     subjects: Mapping[str, LatencySubject],
     on_block: Callable[[], None] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """p50 and p99 of `act()` (ms) for every subject, and `gpt_forward_ms_p50` where there
-    is a GPT, over `LATENCY_CALLS` calls each, in `BLOCKS` rounds of one block per
-    subject; every subject warms up for `WARMUP` calls before its first block.
-    `on_block` is called after each block (a progress bar's advance)."""
+    """p50 and p99 of `act()` (ms) for every subject, `gpt_forward_ms_p50` where there
+    is a GPT and `encoder_ms_p50` where there are cameras, over `LATENCY_CALLS` calls
+    each, in `BLOCKS` rounds of one block per subject; every subject warms up for
+    `WARMUP` calls before its first block. `on_block` is called after each block (a
+    progress bar's advance)."""
     names = list(subjects)
     block = max(1, measure.LATENCY_CALLS // measure.BLOCKS)
     act_seconds: dict[str, list[float]] = {name: [] for name in names}
     forward_seconds: dict[str, list[float]] = {name: [] for name in names}
+    encode_seconds: dict[str, list[float]] = {name: [] for name in names}
     with torch.inference_mode():
         for round_index in range(measure.BLOCKS):
             for name in block_order(names, round_index):
@@ -86,6 +103,8 @@ def interleaved_latency(
                 act_seconds[name] += measure.time_calls(subject.act, block, warmup)
                 if subject.forward is not None:
                     forward_seconds[name] += measure.time_calls(subject.forward, block, warmup)
+                if subject.encode is not None:
+                    encode_seconds[name] += measure.time_calls(subject.encode, block, warmup)
                 if on_block is not None:
                     on_block()
     results: dict[str, dict[str, float]] = {}
@@ -94,4 +113,7 @@ def interleaved_latency(
         if forward_seconds[name]:
             forward = latency_summary(forward_seconds[name])
             results[name]["gpt_forward_ms_p50"] = forward["latency_ms_p50"]
+        if encode_seconds[name]:
+            encode = latency_summary(encode_seconds[name])
+            results[name]["encoder_ms_p50"] = encode["latency_ms_p50"]
     return results

@@ -55,6 +55,37 @@ def observations(
     return (mean + std * noise).astype(np.float32)
 
 
+def policy_observations(policy: Any, count: int) -> list[Any]:
+    """`count` observations a policy reads, one per step: vectors at its normaliser's scale,
+    or for a policy over named parts, random frames of its cameras' size (the encoder's
+    cost does not depend on what they show) and state parts at their normaliser's scale."""
+    encoder = getattr(policy, "encoder", None)
+    if encoder is None:
+        return list(observations(policy.obs_dim, count, obs_scale(policy.model)))
+    rng = np.random.default_rng(0)
+    height, width = encoder.images.config.image_size
+    norm = encoder.state_normalizer
+    scale = norm.mean.double().cpu().numpy(), norm.std.double().cpu().numpy()
+    states = observations(encoder.state_dim, count, scale)
+    steps = []
+    for state in states:
+        step = {
+            c: rng.integers(0, 256, (height, width, 3), dtype=np.uint8) for c in encoder.cameras
+        }
+        # The whole state under the first state key (the encoder concatenates them all).
+        for index, key in enumerate(encoder.state_keys):
+            step[key] = state if index == 0 else np.zeros(0, dtype=np.float32)
+        steps.append(step)
+    return steps
+
+
+def batch_of(steps: list[Any]) -> Any:
+    """One batch (rows = steps) of what `policy_observations` gives."""
+    from vqbet_cli import observations as batches
+
+    return batches.stack(steps)
+
+
 def obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
     """The model's observation normaliser statistics (mean, std), or None without one."""
     norm = getattr(model, "obs_normalizer", None)
@@ -65,7 +96,7 @@ def obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
 
 def batch_throughput(policy: Any) -> float:
     """`act_batch` actions/s at batch `BATCH` (the median call); resets the policy to it."""
-    batch = observations(policy.obs_dim, BATCH, obs_scale(policy.model))
+    batch = batch_of(policy_observations(policy, BATCH))
     policy.reset(BATCH)
     with torch.inference_mode():
         seconds = time_calls(lambda: policy.act_batch(batch), BATCH_CALLS, warmup=5)
@@ -110,14 +141,19 @@ def _measure_training_here(
     if threads:
         torch.set_num_threads(threads)
     policy = subject_policy(policy_path, method, device, diffusion_steps)
+    model = policy.model
+    if policy.encoder is not None:  # trained end to end, the encoder with the model
+        from vqbet_cli.models.observed import EncodedModel
+
+        model = EncodedModel(policy.encoder, policy.model)
     if policy.device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(policy.device)
-        samples_per_s = _train_steps(policy.model, policy.device, precision)
+        samples_per_s = _train_steps(model, policy.device, precision)
         peak_mb = torch.cuda.max_memory_allocated(policy.device) / 2**20
     else:
         start_kb = _status_kb("VmRSS") or _max_resident_kb()
         samples_per_s, peak_kb = _peak_resident_kb(
-            lambda: _train_steps(policy.model, policy.device, precision)
+            lambda: _train_steps(model, policy.device, precision)
         )
         peak_mb = max(0.0, peak_kb - start_kb) / 1024
     return {"train_samples_per_s": samples_per_s, "train_peak_mb": peak_mb}
@@ -165,7 +201,7 @@ def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -
         module.to(device, torch.float32)
     generator = torch.Generator().manual_seed(0)
     h, n, a = model.obs_window, model.chunk, model.action_dim
-    obs = torch.randn(TRAIN_BATCH, h, model.obs_dim, generator=generator).to(device)
+    obs = _training_windows(model, generator, device)
     chunks = torch.randn(TRAIN_BATCH, h, n, a, generator=generator).to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=1e-4)
@@ -194,9 +230,33 @@ def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -
     return TRAIN_STEPS * TRAIN_BATCH / (time.perf_counter() - start)
 
 
+def _training_windows(model: Any, generator: torch.Generator, device: torch.device) -> Any:
+    """A batch of random observation windows of the model's shapes; over named parts,
+    `FrameWindows` whose frames are all distinct (windows that share no step: the most
+    encoder work a batch can ask for)."""
+    h = model.obs_window
+    encoder = getattr(model, "encoder", None)
+    if encoder is None:
+        return torch.randn(TRAIN_BATCH, h, model.obs_dim, generator=generator).to(device)
+    from vqbet_cli.models.observed import FrameWindows
+
+    height, width = encoder.images.config.image_size
+    frames = {
+        camera: torch.randint(
+            0, 256, (TRAIN_BATCH * h, height, width, 3), generator=generator, dtype=torch.uint8
+        ).to(device)
+        for camera in encoder.cameras
+    }
+    index = torch.arange(TRAIN_BATCH * h, device=device).view(TRAIN_BATCH, h)
+    state = torch.randn(TRAIN_BATCH, h, encoder.state_dim, generator=generator).to(device)
+    return FrameWindows(frames, index, state)
+
+
 def parameter_count(model: torch.nn.Module) -> int:
     """Trainable and frozen parameters of the model and the modules inference uses."""
     modules = [model, *getattr(model, "inference_modules", list)()]
+    if getattr(model, "encoder", None) is not None:
+        modules.append(model.encoder)
     return sum(p.numel() for module in modules for p in module.parameters())
 
 

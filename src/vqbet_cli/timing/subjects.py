@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from vqbet_cli.config import DiffusionConfig, from_dict
-from vqbet_cli.models.methods import get_method
+from vqbet_cli.models.methods import build_model, get_method
 from vqbet_cli.models.policy import Policy, SamplingConfig
 
 
@@ -19,7 +19,18 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
     if method.config_class is DiffusionConfig:
         fields.update(scheduler="ddim", inference_steps=diffusion_steps)
     cfg = method.checked(from_dict(method.config_class, fields))  # the backbone by its name
-    model = method.build(cfg, reference.obs_dim, reference.action_dim, None, None)
+    if reference.encoder is None:
+        model = method.build(cfg, reference.obs_dim, reference.action_dim, None, None)
+    else:  # behind the same cameras and state parts as the reference
+        model = build_model(
+            method,
+            cfg,
+            reference.encoder.config,
+            reference.encoder.state_dim,
+            reference.action_dim,
+            None,
+            None,
+        )
     # Every method predicts at every step, so a step's latency is one prediction's cost
     # (receding horizon would hide a diffusion prediction behind the steps that reuse it).
     sampling = SamplingConfig(chunk_mode="average")

@@ -22,6 +22,7 @@ from vqbet_cli.artifacts.policy import BEST, save_policy, write_step_policy
 from vqbet_cli.artifacts.runs import (
     POLICY,
     TOKENIZER,
+    observed_demonstrations,
     update_run_manifest,
 )
 from vqbet_cli.artifacts.tokenizer import finished_tokenizer_metrics, run_tokenizer, save_tokenizer
@@ -39,7 +40,7 @@ from vqbet_cli.data.demonstrations import (
 )
 from vqbet_cli.device import resolve_device
 from vqbet_cli.errors import DataError
-from vqbet_cli.models.methods import FitData, Method, get_method
+from vqbet_cli.models.methods import FitData, Method, build_model, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.train.average import WeightAverage
 from vqbet_cli.train.loop import LoopResult, train_loop
@@ -205,7 +206,7 @@ def train_policy(
     if method.needs_tokenizer:
         tok, tok_manifest = run_tokenizer(run)
         tok_hash = tok_manifest["content_hash"]
-    demos = load_demonstrations(cfg.data)
+    demos = observed_demonstrations(cfg)
     if tok is not None and demos.action_dim != tok.action_dim:
         raise DataError(
             f"{cfg.data}: actions have {demos.action_dim} dimensions, the run's "
@@ -229,13 +230,13 @@ def train_policy(
     dev = resolve_device(device)
     check_precision(tcfg.precision, dev)
     torch.manual_seed(tcfg.seed)
-    model = method.build(mcfg, demos.obs_dim, demos.action_dim, fit, tok)
+    model = build_model(method, mcfg, cfg.observation, demos.obs_dim, demos.action_dim, fit, tok)
     model.to(dev)
     if tok is not None:
         tok.to(dev)
-    obs_t = torch.from_numpy(demos.obs).to(dev)
     act_t = torch.from_numpy(demos.actions).to(dev)
-    obs_idx_t, act_idx_t = torch.from_numpy(obs_idx).to(dev), torch.from_numpy(act_idx).to(dev)
+    act_idx_t = torch.from_numpy(act_idx).to(dev)
+    observations = window_observations(demos, obs_idx, dev)
     sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
     out = Path(run) / POLICY
@@ -251,7 +252,7 @@ def train_policy(
         idx = idx.to(dev)
         fixed = {name: table[target_index[idx]] for name, table in targets.items()}
         with autocast(tcfg.precision, dev):
-            return model.loss(obs_t[obs_idx_t[idx]], act_t[act_idx_t[idx]], **fixed)
+            return model.loss(observations(idx), act_t[act_idx_t[idx]], **fixed)
 
     def save_best(best: torch.nn.Module, at_step: int, record: dict[str, Any]) -> None:
         write_step_policy(run, at_step, out / BEST, best, demos, tok_hash, cfg, record)
@@ -309,12 +310,37 @@ def train_policy(
     return metrics
 
 
+def window_observations(demos: Demonstrations, obs_idx: np.ndarray, device: torch.device) -> Any:
+    """`observations(rows)`: the observation windows of training rows, (B, h, O) state
+    windows, or, with cameras, `FrameWindows` holding each distinct frame of the batch once
+    (frames stay uint8 in memory; the encoder converts the ones a batch uses)."""
+    obs_t = torch.from_numpy(demos.obs).to(device)
+    obs_idx_t = torch.from_numpy(obs_idx).to(device)
+    if not demos.frames:
+        return lambda rows: obs_t[obs_idx_t[rows]]
+    from vqbet_cli.models.observed import FrameWindows
+
+    frames_t = {key: torch.from_numpy(value) for key, value in demos.frames.items()}
+
+    def observations(rows: torch.Tensor) -> FrameWindows:
+        steps = obs_idx_t[rows]  # (B, h) global step indices
+        distinct, index = torch.unique(steps, return_inverse=True)
+        picked = distinct.cpu()
+        return FrameWindows(
+            frames={key: value[picked].to(device) for key, value in frames_t.items()},
+            index=index,
+            state=obs_t[steps],
+        )
+
+    return observations
+
+
 def _config_warning(demos: Demonstrations, episodes: np.ndarray, mcfg: Any) -> str | None:
     """The data-dependent warning for VQ-BeT's config (VQBeTConfig), if any (baselines
     have none)."""
     from vqbet_cli.train.advice import shared_start_warning
 
-    if not isinstance(mcfg, VQBeTConfig):
+    if not isinstance(mcfg, VQBeTConfig) or demos.obs_dim == 0:
         return None
     return shared_start_warning(demos, episodes, mcfg.offset, mcfg.offset_codes)
 

@@ -7,6 +7,8 @@ where those demos are published, `importing` how their buffers become episode st
 
 from __future__ import annotations
 
+import dataclasses
+
 from vqbet_cli.envs.pusht import importing, metrics, replay, scene, source
 from vqbet_cli.envs.spec import EnvSpec, PlotScene
 
@@ -33,4 +35,33 @@ SPEC = EnvSpec(
     score="coverage",
     headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
     memory_mb=0.5,  # benchmarks/performance/env_memory.py: 0.5 MB per instance
+    camera_env="pusht-image",
 )
+
+# Diffusion Policy's image task: the same simulator observed as the rendered 96x96 frame
+# (`img`) and the agent position (`agent_pos`), the keys of the recorded demos' store.
+IMAGE_SPEC = dataclasses.replace(
+    SPEC,
+    name="pusht-image",
+    gym_id="vqbet/PushTImage-v0",
+    description="PushT seen by a camera: the 96x96 frame plus the agent position",
+    replay=None,
+    source=None,
+    import_adapter=None,
+    memory_mb=None,
+    options={"obs_mode": "image"},
+    camera_env=None,
+    plot_states=scene.keypoint_vectors,
+)
+
+# Two cameras: the same frame and a second view riding on the agent (`wrist`), for
+# policies over several cameras.
+TWO_CAMERA_SPEC = dataclasses.replace(
+    IMAGE_SPEC,
+    name="pusht-2cam",
+    gym_id="vqbet/PushTTwoCamera-v0",
+    description="PushT seen by two cameras: the 96x96 frame, a view on the agent, its position",
+    options={"obs_mode": "two-camera"},
+)
+
+SPECS = (SPEC, IMAGE_SPEC, TWO_CAMERA_SPEC)

@@ -41,7 +41,10 @@ K_P, K_V = 100.0, 20.0
 MAX_STEPS = 300
 SUCCESS_COVERAGE = 0.95
 OBS_DIM = 2 * len(T_KEYPOINTS) + 2
-OBS_MODES = ("keypoints", "image")
+OBS_MODES = ("keypoints", "image", "two-camera")
+# The two-camera mode's second view: the scene at this zoom, centred on the agent (a camera
+# riding on it, as a wrist camera rides on a gripper).
+WRIST_ZOOM = 2
 IMAGE_SIZE = 96  # the recorded demos' frame size
 
 
@@ -170,7 +173,7 @@ def legacy_seed_state(seed: int) -> np.ndarray:
 def checked_obs_mode(obs_mode: str) -> str:
     """One of OBS_MODES, or a ValueError naming them."""
     if not isinstance(obs_mode, str) or obs_mode not in OBS_MODES:
-        raise ValueError(f"obs_mode must be 'keypoints' or 'image', not {obs_mode!r}")
+        raise ValueError(f"obs_mode must be one of {', '.join(OBS_MODES)}, not {obs_mode!r}")
     return obs_mode
 
 
@@ -216,13 +219,17 @@ class PushTEnv(gym.Env):
         self.image_size = checked_image_size(image_size)
         self.render_size = int(render_size)
         self.max_steps = int(max_steps)
-        if self.obs_mode == "image":
+        if self.obs_mode != "keypoints":
             side = self.image_size
+            frame = gym.spaces.Box(0, 255, shape=(side, side, 3), dtype=np.uint8)
+            cameras = {"img": frame}
+            if self.obs_mode == "two-camera":
+                cameras["wrist"] = frame
             # Targets inside the action space keep the agent inside 0..512 (it follows its
             # target without overshoot); the demos' agent stays within 13..511.
             self.observation_space = gym.spaces.Dict(
                 {
-                    "img": gym.spaces.Box(0, 255, shape=(side, side, 3), dtype=np.uint8),
+                    **cameras,
                     "agent_pos": gym.spaces.Box(
                         0.0, float(WORLD_SIZE), shape=(2,), dtype=np.float32
                     ),
@@ -273,7 +280,20 @@ class PushTEnv(gym.Env):
         if self.obs_mode == "keypoints":
             return observation_vector(block_keypoints(self.sim.block_pose), agent_pos)
         # Cast the same float64 position as the keypoint vector does, so the two agree.
-        return {"img": self._draw(self.image_size), "agent_pos": agent_pos.astype(np.float32)}
+        obs = {"img": self._draw(self.image_size), "agent_pos": agent_pos.astype(np.float32)}
+        if self.obs_mode == "two-camera":
+            obs["wrist"] = self._wrist_view()
+        return {name: obs[name] for name in self.observation_space.spaces}
+
+    def _wrist_view(self) -> np.ndarray:
+        """The scene at WRIST_ZOOM times the scale, cut to `image_size` around the agent
+        (white beyond the world's edge)."""
+        side = self.image_size
+        big = self._draw(side * WRIST_ZOOM)
+        padded = np.pad(big, ((side, side), (side, side), (0, 0)), constant_values=255)
+        centre = np.round(self.sim.agent_pos * side * WRIST_ZOOM / WORLD_SIZE).astype(int) + side
+        top, left = centre[1] - side // 2, centre[0] - side // 2
+        return padded[top : top + side, left : left + side].copy()
 
     def _draw(self, size: int) -> np.ndarray:
         from vqbet_cli.envs.pusht.render import render_pusht

@@ -19,6 +19,11 @@ def pusht_observation(episode: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate([keypoints, episode["state"][:, :2]], axis=1).astype(np.float32)
 
 
+def pusht_parts(episode: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The image task's proprioception: `agent_pos`, the agent's x, y (Diffusion Policy's)."""
+    return {"agent_pos": episode["state"][:, :2].astype(np.float32)}
+
+
 def is_pusht_store(store: EpisodeStore) -> bool:
     keys = set(store.keys)
     return (
@@ -29,5 +34,9 @@ def is_pusht_store(store: EpisodeStore) -> bool:
 
 
 ADAPTER = ImportAdapter(
-    env="pusht", fps=10, recognises=is_pusht_store, observation=pusht_observation
+    env="pusht",
+    fps=10,
+    recognises=is_pusht_store,
+    observation=pusht_observation,
+    parts=pusht_parts,
 )

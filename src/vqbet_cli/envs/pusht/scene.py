@@ -41,6 +41,15 @@ def draw_pusht(ax: Any, episodes: Sequence[Any], colors: dict[str | None, str]) 
     return "PushT"
 
 
+def keypoint_vectors(states: np.ndarray) -> np.ndarray:
+    """Recorded states (T, 5) -> the 20-number keypoint observations the scene draws."""
+    from vqbet_cli.envs.pusht.env import keypoints_from_states
+
+    states = np.asarray(states, dtype=np.float64).reshape(-1, 5)
+    keypoints = keypoints_from_states(states).reshape(len(states), -1)
+    return np.concatenate([keypoints, states[:, :2]], axis=1)
+
+
 def pusht_pose_from_keypoints(keypoints: np.ndarray) -> tuple[float, float, float]:
     """The block pose (x, y, angle) whose keypoints best fit `keypoints` (9, 2), least squares."""
     from vqbet_cli.envs.pusht.geometry import T_KEYPOINTS

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from vqbet_cli.errors import ArtifactError, DataError, UsageError
 
 ENCODER_KINDS = ("compact", "resnet18")
+COMPACT_CHANNELS = (32, 64, 64, 128)
 
 
 class EncoderConfigError(UsageError, ValueError):
@@ -38,7 +39,10 @@ class EncoderConfig:
     crop: int = 84
     shared: bool = False  # one encoder for every camera rather than one each
     frozen_weights: str | None = None  # safetensors file of the encoder's weights, kept fixed
-    image_size: tuple[int, int] = (96, 96)  # the cameras' height and width
+    image_size: tuple[int, int] = (96, 96)  # the cameras' height and width (from the data)
+    # compact: the four convolutions' channels. (16, 32, 64, 64) trains about 3x faster on
+    # a 2-core CPU than the default (benchmarks/performance/encoder_speed.py --channels).
+    channels: tuple[int, ...] = COMPACT_CHANNELS
 
     def __post_init__(self) -> None:
         if self.kind not in ENCODER_KINDS:
@@ -69,6 +73,16 @@ class EncoderConfig:
                 f"EncoderConfig.crop ({self.crop}) must not exceed the image's "
                 f"{height}x{width} size"
             )
+        channels = self.channels
+        if (
+            not isinstance(channels, tuple | list)
+            or not channels
+            or not all(_is_int(width) and width >= 1 for width in channels)
+        ):
+            raise EncoderConfigError(
+                f"EncoderConfig.channels must be a list of integers >= 1, not {channels!r}"
+            )
+        self.channels = tuple(int(width) for width in channels)
         if not isinstance(self.shared, bool):
             raise EncoderConfigError(
                 f"EncoderConfig.shared must be true or false, not {self.shared!r}"

@@ -45,7 +45,7 @@ class ImageEncoder(nn.Module):
         self.camera_names = tuple(names)
         keys = [SHARED] if config.shared else names
         self.networks = nn.ModuleDict(
-            {key: build_network(config.kind, config.feature_dim) for key in keys}
+            {key: build_network(config.kind, config.feature_dim, config.channels) for key in keys}
         )
         self.frozen = False
         if config.frozen_weights is not None:

@@ -10,10 +10,10 @@ import torch
 from torch import nn
 
 from vqbet_cli.models.mlp import mlp
+from vqbet_cli.models.vision.config import COMPACT_CHANNELS
 
 GROUP_WIDTH = 16  # channels per GroupNorm group, Diffusion Policy's choice
 RESNET_KEYPOINTS = 32
-COMPACT_CHANNELS = (32, 64, 64, 128)
 COMPACT_KEYPOINTS = 32
 
 
@@ -158,12 +158,14 @@ class CompactCNN(nn.Module):
         return self.head(self.keypoints(self.convs(images)))
 
 
-def build_network(kind: str, feature_dim: int) -> nn.Module:
-    """One camera's network of the given `EncoderConfig.kind`."""
+def build_network(
+    kind: str, feature_dim: int, channels: tuple[int, ...] = COMPACT_CHANNELS
+) -> nn.Module:
+    """One camera's network of the given `EncoderConfig.kind` (`channels`: compact's)."""
     if kind == "resnet18":
         return ResNet18GN(feature_dim)
     if kind == "compact":
-        return CompactCNN(feature_dim)
+        return CompactCNN(feature_dim, channels)
     raise ValueError(f"unknown image encoder kind {kind!r} (known: compact, resnet18)")
 
 
