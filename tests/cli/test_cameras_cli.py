@@ -172,3 +172,20 @@ def test_benchmark_times_the_encoder_pass_beside_the_gpt(cli, camera_run: Path) 
     assert vq["encoder_ms_p50"] > 0 and vq["gpt_forward_ms_p50"] > 0
     assert vq["latency_ms_p50"] >= vq["encoder_ms_p50"]
     assert report["methods"]["bc"]["train_samples_per_s"] > 0
+
+
+def test_a_camera_policy_exports_to_a_zoo_folder_that_acts(
+    cli, camera_run: Path, tmp_path: Path
+) -> None:
+    import vqbet_cli
+
+    out = tmp_path / "zoo-cam"
+    result = cli("zoo", "add", camera_run, "--out", out, "--name", "cam")
+    assert result.code == 0, result.stderr
+    policy = vqbet_cli.load_policy(out)
+    assert policy.encoder is not None and policy.encoder.cameras == ("img", "wrist")
+    from vqbet_cli.envs.registry import make_env
+
+    env = make_env("pusht-2cam")
+    obs, _ = env.reset(seed=3)
+    assert policy.act(obs).shape == (2,)

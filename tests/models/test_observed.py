@@ -176,3 +176,37 @@ def test_vqbet_over_parts_samples_codes() -> None:
 def test_observation_configs_that_cannot_work_are_refused(fields, message) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(UsageError, match=message):
         ObservationConfig(**fields).validate()
+
+
+@pytest.mark.parametrize("name", ["diffusion-c", "diffusion-t", "bet"])
+def test_every_baseline_trains_and_acts_behind_the_same_encoder(name: str) -> None:
+    from vqbet_cli.config import RunConfig
+
+    rng = np.random.default_rng(6)
+    method = get_method(name)
+    section = getattr(RunConfig(), method.section)
+    fields = {"obs_window": 2, "chunk": 2}
+    if name.startswith("diffusion"):
+        fields.update(hidden=16, groups=4, n_layer=1, n_head=2, train_steps=10, inference_steps=2)
+    else:
+        fields.update(bins=3, n_layer=1, n_head=2, n_embd=8, head_hidden=8)
+    cfg = method.checked(type(section)(**{**vars(section), **fields}))
+    model = build_model(method, cfg, observation(), 2, 2, fit_data(rng), None)
+    batch = FrameWindows(
+        frames={c: torch.from_numpy(frames(rng, 4)) for c in ("front", "wrist")},
+        index=torch.tensor([[0, 1], [2, 3]]),
+        state=torch.from_numpy(rng.normal(100, 10, (2, 2, 2)).astype(np.float32)),
+    )
+    chunks = torch.zeros(2, 2, 2, 2)
+    fixed = {
+        key: value.view(2, 2, *value.shape[1:])
+        for key, value in model.fixed_targets(chunks.flatten(0, 1)).items()
+    }
+    loss, _ = model.loss(batch, chunks, **fixed)
+    loss.backward()
+    grads = [p.grad for p in model.encoder.parameters() if p.requires_grad]
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+    policy = Policy(model, {"env": "pusht-2cam"}, SamplingConfig(seed=0))
+    policy.reset(2)
+    for _ in range(3):
+        assert np.isfinite(policy.act_batch(parts(rng, 2))).all()
