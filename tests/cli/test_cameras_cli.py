@@ -47,6 +47,8 @@ def test_a_two_camera_run_records_its_observation_spec(camera_run: Path) -> None
     assert spec["observation"]["state"] == ["agent_pos"]
     assert spec["parts"] == {"img": [96, 96, 3], "wrist": [96, 96, 3], "agent_pos": [2]}
     assert spec["observation"]["encoder"]["image_size"] == [96, 96]
+    manifest = json.loads((camera_run / "policy" / "manifest.json").read_text())
+    assert manifest["observation"] == spec["parts"]
     metrics = json.loads((camera_run / "policy" / "metrics.json").read_text())
     assert metrics["training"]["steps"] == 300
 

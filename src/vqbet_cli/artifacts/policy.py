@@ -64,7 +64,7 @@ def _policy_spec(model: torch.nn.Module, demos: Demonstrations, cfg: RunConfig) 
         }
     if cfg.observation.has_cameras:
         spec["observation"] = to_dict(cfg.observation)
-        spec["parts"] = {key: list(shape) for key, shape in demos.parts.items()}
+        spec["parts"] = _parts(demos)
         spec["state_dim"] = demos.obs_dim
     return {**spec, "env": demos.env, "fps": None, "train": to_dict(cfg.train)}
 
@@ -98,9 +98,15 @@ def save_policy(
             **link,
             "data": demos.path,
             "data_fingerprint": demos.fingerprint,
+            # What the policy observes: each named part's per-step shape (cameras first).
+            **({"observation": _parts(demos)} if cfg.observation.has_cameras else {}),
             **(extra or {}),
         },
     )
+
+
+def _parts(demos: Demonstrations) -> dict[str, list[int]]:
+    return {key: list(shape) for key, shape in demos.parts.items()}
 
 
 def saved_method(folder: Path) -> Method:

@@ -87,10 +87,14 @@ class ObservationEncoder(nn.Module):
                 )
         state = np.zeros((rows, 0), dtype=np.float32)
         if self.state_keys:
-            parts = [
-                np.asarray(obs[key], dtype=np.float32).reshape(rows, -1) for key in self.state_keys
-            ]
-            state = np.concatenate(parts, axis=1)
+            parts = [np.asarray(obs[key], dtype=np.float32) for key in self.state_keys]
+            short = [k for k, v in zip(self.state_keys, parts, strict=True) if len(v) != rows]
+            if any(v.ndim == 0 for v in parts) or short:
+                raise ImageError(
+                    f"state part(s) {', '.join(short or self.state_keys)}: expected {rows} "
+                    "row(s) per call"
+                )
+            state = np.concatenate([v.reshape(rows, -1) for v in parts], axis=1)
         if state.shape[1] != self.state_dim:
             raise ImageError(
                 f"state part(s) {', '.join(self.state_keys)} hold {state.shape[1]} numbers, "

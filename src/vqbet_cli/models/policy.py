@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vqbet_cli import observations
 from vqbet_cli.errors import UsageError
 from vqbet_cli.models.compiled import compile_for_inference
 
@@ -346,7 +347,7 @@ class Policy:
         if self.batch_size != 1:
             self.reset(1)
         if self.encoder is not None and isinstance(obs, Mapping):
-            return self.act_batch({name: np.asarray(value)[None] for name, value in obs.items()})[0]
+            return self.act_batch(observations.batched(obs))[0]
         self._refuse_named_parts(obs)
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
 
