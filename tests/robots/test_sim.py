@@ -123,3 +123,45 @@ def test_a_camera_env_is_a_robot_of_named_parts_whose_frames_can_lag() -> None:
         np.testing.assert_array_equal(values["img"], frames[max(0, step - 2)]["img"])
     assert not np.array_equal(seen[4]["img"], frames[4]["img"])
     robot.disconnect()
+
+
+def test_deploying_a_camera_policy_in_sim_takes_the_actions_eval_takes(tmp_path: Path) -> None:
+    """A policy over frames and the agent position: the same actions in the control loop
+    as in `vqbet eval`'s rollouts, and the recording holds the frames it saw."""
+    import torch
+
+    from vqbet_cli.config import BCConfig, ObservationConfig
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.models.methods import FitData, build_model, get_method
+    from vqbet_cli.models.policy import Policy
+    from vqbet_cli.models.vision import EncoderConfig
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    observation = ObservationConfig(
+        cameras=["img"],
+        state=["agent_pos"],
+        encoder=EncoderConfig(feature_dim=8, crop=88, channels=(4, 8, 8, 8)),
+    )
+    fit = FitData(
+        obs=rng.uniform(50, 450, (64, 2)).astype(np.float32),
+        actions=rng.uniform(50, 450, (64, 2)).astype(np.float32),
+        chunks=rng.uniform(50, 450, (64, 2, 2)).astype(np.float32),
+    )
+    method = get_method("bc")
+    cfg = method.checked(BCConfig(obs_window=2, chunk=2, hidden=16, layers=1))
+    model = build_model(method, cfg, observation, 2, 2, fit, None)
+    policy = Policy(model, {"env": "pusht-image"})
+    reference = run_episodes(policy, "pusht-image", [100000], record=("actions",))[0]
+    robot = make_robot("sim:pusht-image")
+    recording = DeployRecording(
+        tmp_path / "rec.zarr", env="pusht-image", hz=200, force=False, attrs={}
+    )
+    cfg_loop = LoopConfig(hz=200.0, max_steps=12, deadline_s=1.0, watchdog_s=5.0)
+    with robot:
+        run_deployment(robot, policy, cfg_loop, recording)
+    store = EpisodeStore.open(tmp_path / "rec.zarr")
+    np.testing.assert_allclose(
+        store.read("action"), np.stack(reference.actions[:12]), rtol=0, atol=1e-4
+    )
+    assert store.read("img").shape == (12, 96, 96, 3) and "img" in store.role("image")
