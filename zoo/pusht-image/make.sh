@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The commands that make zoo:pusht-image, run from the repository root with the shared PushT
 # demos beside it, on a 2-core CPU. The policy trains for hours: an interrupted training
-# continues, bit for bit, with the same command plus --resume (RESUME=1 ./make.sh).
+# continues, bit for bit, with the same command plus --resume (RESUME=1 ./make.sh; on
+# another machine, zoo/pusht-image/resume.sh restore first).
 # STEP is the checkpoint shipped, chosen on the selection seeds (200000..) by the second
 # command group; the reported seeds (100000..) are used only on the shipped folder.
 set -euo pipefail
@@ -10,7 +11,6 @@ DEMOS=../shared/data/pusht/pusht_cchi_v7_replay.zarr
 RUN=${RUN:-runs/pusht-image}
 DATA=runs/data/pusht.zarr
 CONFIG=zoo/pusht-image/train.yaml
-STEP=${STEP:?set STEP to the checkpoint chosen on seeds 200000..}
 
 if [[ ${RESUME:-0} == 1 ]]; then
   vqbet train --stage all --run "$RUN" --config "$CONFIG" --device cpu --resume
@@ -21,6 +21,7 @@ fi
 
 # The checkpoint: every kept one on 100 selection seeds, never on the reported ones.
 vqbet eval --run "$RUN" --checkpoint all --env pusht-image --episodes 100 --seed 200000
+STEP=${STEP:?set STEP to the checkpoint chosen on seeds 200000.. above}
 
 vqbet zoo add "$RUN" --checkpoint "$STEP" --name pusht-image --out zoo/pusht-image --force
 vqbet eval --policy zoo:pusht-image --env pusht-image --episodes 50 --seed 100000
