@@ -36,6 +36,11 @@ policy/evals.jsonl, and the best by the environment's main metric is kept in pol
 `method`, else vqbet), from the config's section of that name ({SECTIONS}).
 Baselines have no tokenizer: --stage gpt and all train their policy, --stage vq is refused.
 
+--cameras img,wrist --state agent_pos trains on camera frames (the store's uint8 image
+keys) beside state keys, through the image encoder of the config's `observation.encoder`,
+end to end (docs/cameras.md); the policy is then evaluated in the environment that serves
+those cameras (PushT: pusht-image).
+
 --precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
 Ampere or newer GPUs. The tokenizer always trains and encodes in float32.
