@@ -113,10 +113,11 @@ def benchmark(
         "shapes": {
             # With cameras: the features per step the encoder gives the model.
             "obs_dim": reference.obs_dim,
-            "cameras": list(reference.encoder.cameras) if reference.encoder is not None else [],
             "action_dim": reference.action_dim,
             "obs_window": reference.obs_window,
             "chunk": reference.chunk,
+            # A policy over cameras: their names (its encoder runs in every act()).
+            **({"cameras": list(reference.encoder.cameras)} if reference.encoder else {}),
         },
         "device": str(reference.device),
         "host": host,

@@ -5,6 +5,11 @@ whether cameras share one network; `ImageEncoder` turns {camera: uint8 images} i
 features for the policy.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from vqbet_cli.models.vision.config import (
     ENCODER_KINDS,
     EncoderConfig,
@@ -12,15 +17,25 @@ from vqbet_cli.models.vision.config import (
     EncoderWeightsError,
     ImageError,
 )
-from vqbet_cli.models.vision.encoder import ImageEncoder
-from vqbet_cli.models.vision.networks import (
-    CompactCNN,
-    ResNet18GN,
-    SpatialSoftmax,
-    build_network,
-    count_parameters,
-    spatial_expectation,
-)
+
+# The networks load torch: imported on first use, so that reading a run config (which
+# holds an EncoderConfig) stays free of it.
+_LAZY = {
+    "ImageEncoder": "vqbet_cli.models.vision.encoder",
+    "CompactCNN": "vqbet_cli.models.vision.networks",
+    "ResNet18GN": "vqbet_cli.models.vision.networks",
+    "SpatialSoftmax": "vqbet_cli.models.vision.networks",
+    "build_network": "vqbet_cli.models.vision.networks",
+    "count_parameters": "vqbet_cli.models.vision.networks",
+    "spatial_expectation": "vqbet_cli.models.vision.networks",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ENCODER_KINDS",
