@@ -41,12 +41,14 @@ def _seeded() -> None:
 
 @pytest.mark.parametrize("kind", ["compact", "resnet18"])
 def test_features_are_per_camera_concatenated_for_b_and_b_t_inputs(kind: str) -> None:
-    # One ResNet, shared, to keep the test fast; the compact CNN one per camera.
-    encoder = ImageEncoder(_config(kind=kind, shared=kind == "resnet18"), ["front", "wrist"])
+    # One ResNet, shared, to keep the test fast; the compact CNN one per camera. Images of
+    # 40 px cropped to 36: the ResNet's smallest input with a 2x2 last map is 33.
+    config = _config(kind=kind, shared=kind == "resnet18", image_size=(40, 40), crop=36)
+    encoder = ImageEncoder(config, ["front", "wrist"])
     assert encoder.output_dim == 16
-    flat = encoder({"front": _images(3, 32, 32), "wrist": _images(3, 32, 32, seed=1)})
+    flat = encoder({"front": _images(3, 40, 40), "wrist": _images(3, 40, 40, seed=1)})
     assert flat.shape == (3, 16) and flat.dtype == torch.float32
-    windows = encoder({"front": _images(2, 4, 32, 32), "wrist": _images(2, 4, 32, 32)})
+    windows = encoder({"front": _images(2, 4, 40, 40), "wrist": _images(2, 4, 40, 40)})
     assert windows.shape == (2, 4, 16)
     assert torch.isfinite(windows).all()
 
@@ -213,6 +215,13 @@ def test_config_fields_out_of_range_are_refused_by_name(
         EncoderConfig(**fields)  # type: ignore[arg-type]
     assert message in str(caught.value)
     assert isinstance(caught.value, ValueError) and isinstance(caught.value, UsageError)
+
+
+@pytest.mark.parametrize(("kind", "side"), [("compact", 16), ("resnet18", 32)])
+def test_images_too_small_for_the_keypoints_to_learn_are_refused(kind: str, side: int) -> None:
+    with pytest.raises(EncoderConfigError, match=f"at least {side + 1} px a side"):
+        EncoderConfig(kind=kind, image_size=(side, side), crop=0)
+    EncoderConfig(kind=kind, image_size=(side + 1, side + 1), crop=0)
 
 
 def test_config_defaults_and_a_yaml_list_image_size() -> None:

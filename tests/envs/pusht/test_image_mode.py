@@ -129,7 +129,9 @@ def test_reset_from_a_state_gives_the_state_in_both_modes() -> None:
 
 @pytest.mark.parametrize("obs_mode", ["pixels", "Image", "", None, 1])
 def test_unknown_obs_mode_is_refused(obs_mode: object) -> None:
-    with pytest.raises(ValueError, match=r"obs_mode must be one of keypoints, image, two-camera, not "):
+    with pytest.raises(
+        ValueError, match=r"obs_mode must be one of keypoints, image, two-camera, not "
+    ):
         PushTEnv(obs_mode=obs_mode)  # type: ignore[arg-type]
 
 

@@ -9,6 +9,11 @@ from vqbet_cli.errors import ArtifactError, DataError, UsageError
 
 ENCODER_KINDS = ("compact", "resnet18")
 COMPACT_CHANNELS = (32, 64, 64, 128)
+# The smallest side (after the crop) whose last feature map is at least 2x2: on a 1x1 map
+# the spatial-softmax keypoints are constant and nothing before them learns. The compact
+# CNN halves the side four times, the ResNet five (its stem's stride and max-pool, then
+# three strided stages).
+MIN_INPUT_SIDE = {"compact": 17, "resnet18": 33}
 
 
 class EncoderConfigError(UsageError, ValueError):
@@ -83,6 +88,13 @@ class EncoderConfig:
                 f"EncoderConfig.channels must be a list of integers >= 1, not {channels!r}"
             )
         self.channels = tuple(int(width) for width in channels)
+        side = min(self.input_size)
+        if side < MIN_INPUT_SIDE[self.kind]:
+            raise EncoderConfigError(
+                f"the {self.kind} encoder needs images of at least {MIN_INPUT_SIDE[self.kind]} "
+                f"px a side after the crop, not {side} (its last feature map would be 1x1 and "
+                "learn nothing)"
+            )
         if not isinstance(self.shared, bool):
             raise EncoderConfigError(
                 f"EncoderConfig.shared must be true or false, not {self.shared!r}"
