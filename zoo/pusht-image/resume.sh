@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
-# Continue zoo:pusht-image's training where the last session left it, on any machine.
-#   zoo/pusht-image/resume.sh pack     # after a session: runs/pusht-image -> zoo/pusht-image/resume/
-#   zoo/pusht-image/resume.sh restore  # before one: resume/ -> runs/pusht-image, data imported
-#   RESUME=1 STEP=... zoo/pusht-image/make.sh  # then: trains on from the packed checkpoint
+# Continue zoo:pusht-image's training where it stopped, on this machine or another one.
+#   zoo/pusht-image/resume.sh pack     # runs/pusht-image -> checkpoints/pusht-image/ (in the repo)
+#   zoo/pusht-image/resume.sh restore  # checkpoints/pusht-image/ -> runs/pusht-image, data imported
+#   RESUME=1 zoo/pusht-image/make.sh   # trains on from the packed checkpoint (bit for bit)
 # The pack holds what --resume reads: the run's config and manifest, the tokenizer artefact,
 # the newest policy checkpoint, the training and evaluation logs and the best policy so far.
 set -euo pipefail
 RUN=${RUN:-runs/pusht-image}
-PACK=zoo/pusht-image/resume
+PACK=checkpoints/pusht-image
 DEMOS=../shared/data/pusht/pusht_cchi_v7_replay.zarr
 DATA=runs/data/pusht.zarr
 

@@ -1,6 +1,6 @@
 # The recipe of zoo:pusht-image (see make.sh): zoo:pusht's tokenizer and GPT, observing the
 # recorded 96x96 frames (`img`) and the agent position (`agent_pos`) through the compact CNN,
-# sized for a 2-core CPU: batch 64, about 0.35 s a step, resumable across sessions.
+# sized for a 2-core CPU: batch 64, about 0.3 s a step, resumable (--resume, resume.sh).
 tokenizer:
   chunk: 5
   layers: 2
