@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Continue zoo:pusht-image's training where it stopped, on this machine or another one.
-#   zoo/pusht-image/resume.sh pack     # runs/pusht-image -> checkpoints/pusht-image/ (in the repo)
+#   zoo/pusht-image/resume.sh pack     # runs/pusht-image -> checkpoints/pusht-image/ (untracked: copy it along)
 #   zoo/pusht-image/resume.sh restore  # checkpoints/pusht-image/ -> runs/pusht-image, data imported
 #   RESUME=1 zoo/pusht-image/make.sh   # trains on from the packed checkpoint (bit for bit)
 # The pack holds what --resume reads: the run's config and manifest, the tokenizer artefact,
