@@ -205,6 +205,21 @@ def test_eval_checkpoint_all_ranks_every_kept_checkpoint_on_the_same_seeds(
     assert f"best: checkpoint {sweep['best_checkpoint']}" in table.stdout
 
 
+def test_eval_checkpoint_all_since_keeps_the_later_checkpoints(cli, tiny_run: Path) -> None:
+    args = ["--run", tiny_run, "--checkpoint", "all", "--env", "pusht", "--episodes", "1"]
+    result = cli("eval", *args, "--since", "15", "--no-plots", "--json")
+    assert result.code == 0, result.stderr
+    assert [r["checkpoint"] for r in json.loads(result.stdout)["checkpoints"]] == [20]
+    # Past the last checkpoint: one line, nothing evaluated.
+    none = cli("eval", *args, "--since", "21", "--no-plots")
+    assert none.code != 0
+    (line,) = none.stderr.strip().splitlines()
+    assert "keeps no policy checkpoint from step 21 on" in line
+    # --since belongs to the sweep.
+    alone = cli("eval", "--run", tiny_run, "--checkpoint", "20", "--since", "10")
+    assert alone.code == 2 and "--since takes --checkpoint all" in alone.stderr
+
+
 def test_eval_checkpoint_all_needs_a_run(cli, in_tmp: Path) -> None:
     result = cli("eval", "--policy", "zoo:pusht", "--checkpoint", "all", "--episodes", "1")
     assert result.code == 2

@@ -36,7 +36,7 @@ written to the run's eval/ folder (for a zoo model, to ./eval/zoo-NAME/).
 --run RUN --checkpoint all evaluates every checkpoint the run keeps (and policy/best/ when
 its step is no longer kept) on the same seeds, writes each one's folder as --checkpoint
 STEP would, and prints them ranked by the environment's main metric: choose on seeds other
-than those you report.
+than those you report. --since STEP keeps the sweep to the checkpoints from that step on.
 
 Example: vqbet eval --policy zoo:pusht --env pusht --episodes 50 --seed 100000 --json"""
 
@@ -152,6 +152,11 @@ def evaluate(
             " 'all': every kept checkpoint on the same seeds, ranked."
         ),
     ),
+    since: int = typer.Option(
+        None,
+        "--since",
+        help="With --checkpoint all: only the checkpoints from this training step on.",
+    ),
     data: Path = typer.Option(
         None,
         "--data",
@@ -175,7 +180,9 @@ def evaluate(
         raise UsageError("--episodes must be >= 1")
     if (batch is not None and batch < 1) or workers < 1:
         raise UsageError("--batch and --workers must be >= 1")
-    require_at_least(0, seed=seed, sample_seed=sample_seed)
+    require_at_least(0, seed=seed, sample_seed=sample_seed, since=since)
+    if since is not None and checkpoint != ALL:
+        raise UsageError(f"--since takes --checkpoint {ALL}")
     use_threads(threads)
     from vqbet_cli.artifacts.policy import parse_checkpoint
 
@@ -196,7 +203,7 @@ def evaluate(
         command=command_line(),
     )
     if checkpoint == ALL:
-        _sweep(run, policy, env, options, sampling, device, dtype, as_json)
+        _sweep(run, policy, env, options, sampling, device, dtype, as_json, since or 0)
         return
     step = parse_checkpoint(checkpoint)
     loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype)
@@ -222,8 +229,10 @@ def _sweep(
     device: str,
     dtype: str,
     as_json: bool,
+    since: int = 0,
 ) -> None:
-    """`--checkpoint all`: every kept checkpoint of the run on the same seeds, ranked."""
+    """`--checkpoint all`: every kept checkpoint of the run (from step `since` on) on the
+    same seeds, ranked."""
     from vqbet_cli.cli.runopts import resolve_run
     from vqbet_cli.errors import UsageError
     from vqbet_cli.evaluate.sweep import sweep_checkpoints
@@ -244,7 +253,14 @@ def _sweep(
             return lambda done, _: bar.update(before + done, whole)
 
         result = sweep_checkpoints(
-            root, env, options, sampling=sampling, device=device, dtype=dtype, announce=announce
+            root,
+            env,
+            options,
+            sampling=sampling,
+            device=device,
+            dtype=dtype,
+            announce=announce,
+            since=since,
         )
     if as_json:
         print_json(result)

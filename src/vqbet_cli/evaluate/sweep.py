@@ -23,9 +23,9 @@ from vqbet_cli.models.policy import DEFAULT_INFERENCE_DTYPE
 Announce = Callable[[int, int, "int | str"], "Progress | None"]
 
 
-def kept_checkpoints(run: Path) -> list[int | str]:
-    """The checkpoints of `run` to compare: each kept step in order, then "best" when the
-    step it holds is not kept any more."""
+def kept_checkpoints(run: Path, since: int = 0) -> list[int | str]:
+    """The checkpoints of `run` to compare: each kept step from `since` on, in order, then
+    "best" when the step it holds (from `since` on) is not kept any more."""
     from vqbet_cli.artifacts.checkpoint import is_complete
     from vqbet_cli.artifacts.policy import BEST, best_step
     from vqbet_cli.artifacts.runs import POLICY
@@ -36,9 +36,10 @@ def kept_checkpoints(run: Path) -> list[int | str]:
         for p in folder.glob("step_*")
         if p.is_dir() and p.name.split("_", 1)[1].isdigit() and is_complete(p)
     )
+    steps = [step for step in steps if step >= since]
     chosen: list[int | str] = list(steps)
     best = best_step(Path(run) / POLICY / BEST)
-    if best is not None and best not in steps:
+    if best is not None and best >= since and best not in steps:
         chosen.append(BEST)
     return chosen
 
@@ -53,11 +54,13 @@ def sweep_checkpoints(
     dtype: str = DEFAULT_INFERENCE_DTYPE,
     announce: Announce | None = None,
     note: Note | None = None,
+    since: int = 0,
 ) -> dict[str, Any]:
     """Evaluate every checkpoint of `kept_checkpoints(run)` with `options` (the same seeds
     for all); the rows ranked by the environment's main metric, highest first.
 
-    `env`: the environment (default: the policy's); `sampling`: overrides of the run's
+    `env`: the environment (default: the policy's); `since`: the first training step
+    compared (a long run's late checkpoints only); `sampling`: overrides of the run's
     recommended sampling (None values keep it). Returns {env, metric, episodes, seed0,
     checkpoints: rows, best_step, best_checkpoint, METRIC: the best value}; each row has
     the checkpoint, its training step, the metric's mean and 95% interval, the success
@@ -67,9 +70,10 @@ def sweep_checkpoints(
     from vqbet_cli.errors import ArtifactError, UsageError
     from vqbet_cli.stats import metric_mean
 
-    checkpoints = kept_checkpoints(run)
+    checkpoints = kept_checkpoints(run, since)
     if not checkpoints:
-        raise ArtifactError(f"{run}: keeps no policy checkpoint to evaluate")
+        after = f" from step {since} on" if since else ""
+        raise ArtifactError(f"{run}: keeps no policy checkpoint{after} to evaluate")
     chosen = default_sampling(Path(run), **sampling)
     rows: list[dict[str, Any]] = []
     data_side, metric, each = None, None, options
