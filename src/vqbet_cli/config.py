@@ -22,6 +22,8 @@ T = TypeVar("T")
 OFFSET_CODES = ("sampled", "true")
 PRECISIONS = ("fp32", "bf16")  # of policy training
 DIFFUSION_BACKBONES = ("conv", "transformer")
+# Where a training window's goal comes from, by hindsight (see GoalConfig).
+GOAL_SOURCES = ("final", "future")
 DIFFUSION_SCHEDULERS = ("ddim", "ddpm")
 BETA_SCHEDULES = ("squaredcos", "linear")  # of the diffusion noise
 
@@ -295,6 +297,30 @@ class ObservationConfig:
 
 
 @dataclass
+class GoalConfig:
+    """Goal conditioning (the paper's conditional formulation): the policy's model reads
+    `window` goal observations as tokens before its observation window.
+
+    `window` 0 (the default): unconditional. In training the goal is taken from the same
+    episode by hindsight: `final`, its last `window` observations (the paper's o[N-g:N]),
+    or `future`, a segment ending at a step drawn uniformly after the window's last step
+    (every goal observation lies in that future). At evaluation a goal is commanded.
+    """
+
+    window: int = 0  # g
+    source: str = "final"
+
+    @property
+    def conditioned(self) -> bool:
+        return self.window > 0
+
+    def validate(self) -> None:
+        if not isinstance(self.window, int) or self.window < 0:
+            raise UsageError("GoalConfig.window must be an integer >= 0")
+        _choice(self, "source", GOAL_SOURCES)
+
+
+@dataclass
 class RunConfig:
     """Everything a run was made with.
 
@@ -316,6 +342,7 @@ class RunConfig:
     # for data-efficiency studies (`vqbet ablate --data-fraction`).
     data_fraction: float = 1.0
     observation: ObservationConfig = field(default_factory=ObservationConfig)
+    goal: GoalConfig = field(default_factory=GoalConfig)
 
     def validate(self) -> None:
         from vqbet_cli.models.methods import get_method
@@ -329,6 +356,12 @@ class RunConfig:
         self.bc.validate()
         self.bet.validate()
         self.observation.validate()
+        self.goal.validate()
+        if self.goal.conditioned and self.observation.has_cameras:
+            raise UsageError(
+                "goal conditioning over camera observations is not available yet; "
+                "goals take state observations"
+            )
         get_method(self.method)  # an unknown name is refused, listing the known ones
 
 

@@ -72,3 +72,21 @@ def test_a_policy_subject_acts_on_its_stream_and_runs_its_gpt() -> None:
     # The second call saw the stream's second observation, at batch 1.
     assert policy.batch_size == 1
     np.testing.assert_allclose(policy._history[0, -1], stream[1].astype(np.float64))
+
+
+def test_a_goal_conditioned_policy_is_timed_with_a_commanded_goal() -> None:
+    import torch
+
+    from tests.models.tiny import tiny_vqbet
+    from vqbet_cli.models.policy import Policy
+    from vqbet_cli.models.vqbet import VQBeT
+
+    plain = tiny_vqbet()
+    policy = Policy(VQBeT(plain.cfg, 5, plain.tokenizer, goal_window=2), {})
+    subject = latency_subject(policy)
+    subject.act()  # acts: the subject commanded a goal
+    assert subject.forward is not None and subject.forward().shape == (1, 16)
+    assert measure.batch_throughput(policy) > 0
+    # Training windows carry the goal's tokens before the window's.
+    windows = measure._training_windows(policy.model, torch.Generator(), torch.device("cpu"))
+    assert windows.shape == (measure.TRAIN_BATCH, 2 + 3, 5)

@@ -31,6 +31,7 @@ from vqbet_cli.artifacts.runs import (
 )
 from vqbet_cli.artifacts.tokenizer import load_tokenizer, run_tokenizer
 from vqbet_cli.config import (
+    GoalConfig,
     ObservationConfig,
     RunConfig,
     VQBeTConfig,
@@ -66,6 +67,8 @@ def _policy_spec(model: torch.nn.Module, demos: Demonstrations, cfg: RunConfig) 
         spec["observation"] = to_dict(cfg.observation)
         spec["parts"] = _parts(demos)
         spec["state_dim"] = demos.obs_dim
+    if cfg.goal.conditioned:
+        spec["goal"] = to_dict(cfg.goal)
     return {**spec, "env": demos.env, "fps": None, "train": to_dict(cfg.train)}
 
 
@@ -100,6 +103,8 @@ def save_policy(
             "data_fingerprint": demos.fingerprint,
             # What the policy observes: each named part's per-step shape (cameras first).
             **({"observation": _parts(demos)} if cfg.observation.has_cameras else {}),
+            # A goal-conditioned policy: the goal window and where training took goals from.
+            **({"goal": to_dict(cfg.goal)} if cfg.goal.conditioned else {}),
             **(extra or {}),
         },
     )
@@ -136,8 +141,9 @@ def load_policy_model(
         mcfg = from_dict(method.config_class, spec.get(method.section))
         action_dim = int(spec["action_dim"])
     observation = from_dict(ObservationConfig, spec.get("observation"))
+    goal = from_dict(GoalConfig, spec.get("goal"))
     obs_dim = int(spec.get("state_dim", spec["obs_dim"]))
-    model = build_model(method, mcfg, observation, obs_dim, action_dim, None, tok)
+    model = build_model(method, mcfg, observation, obs_dim, action_dim, None, tok, goal.window)
     try:
         model.load_state_dict(load_tensors(Path(folder) / "weights.safetensors"))
     except RuntimeError as exc:
@@ -179,7 +185,9 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
         action_dim = int(tensors[f"{inner}action_normalizer.mean"].shape[0])
         info["method"] = method.name
     mcfg = method.config(cfg)
-    model = build_model(method, mcfg, cfg.observation, obs_dim, action_dim, None, tok)
+    model = build_model(
+        method, mcfg, cfg.observation, obs_dim, action_dim, None, tok, cfg.goal.window
+    )
     try:
         model.load_state_dict(tensors)
     except RuntimeError as exc:

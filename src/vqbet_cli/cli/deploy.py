@@ -102,6 +102,9 @@ def deploy(
     loaded = load_policy(
         root, device=device, sampling=default_sampling(root, **overrides), dtype=dtype
     )
+    from vqbet_cli.models.policy import refuse_goal_conditioned
+
+    refuse_goal_conditioned(loaded, "deploying")  # before a robot is touched
     bot = make_robot(robot, robot_config)
     recording = None if record is None else _recording(record, bot, cfg, force, policy, dtype)
     try:

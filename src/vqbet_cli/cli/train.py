@@ -41,6 +41,12 @@ keys) beside state keys, through the image encoder of the config's `observation.
 end to end (docs/cameras.md); the policy is then evaluated in the environment that serves
 those cameras (PushT: pusht-image).
 
+--goal-window G conditions the policy on a goal: G observations read as tokens before its
+window (the paper's conditional formulation; config section `goal`). Training takes each
+window's goal from its own episode: its last G steps (--goal-source final, the paper's) or
+a segment after the window (--goal-source future). Evaluating with commanded goals is not
+available yet.
+
 --precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
 Ampere or newer GPUs. The tokenizer always trains and encodes in float32.
@@ -83,6 +89,16 @@ def train(
     state: str = typer.Option(
         None, "--state", help="State keys beside the cameras, comma-separated (agent_pos)."
     ),
+    goal_window: int = typer.Option(
+        None,
+        "--goal-window",
+        help="Goal observations the policy is conditioned on (0: unconditional; default 0).",
+    ),
+    goal_source: str = typer.Option(
+        None,
+        "--goal-source",
+        help="Training goals by hindsight: final (the episode's last steps) or future.",
+    ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
@@ -112,6 +128,7 @@ def train(
             "precision": precision,
         },
         observation={"cameras": _keys(cameras), "state": _keys(state)},
+        goal={"window": goal_window, "source": goal_source},
     )
 
 
@@ -176,6 +193,9 @@ def run_stages(
     cfg = dataclasses.replace(cfg, **{chosen.section: chosen.config(cfg)})
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
+        from vqbet_cli.train.stages import check_periodic_evaluation
+
+        check_periodic_evaluation(cfg)  # refused before the tokenizer trains
         _check_eval_env(cfg.data, cfg.observation.has_cameras)
     if stage in ("gpt", "all"):
         from vqbet_cli.device import resolve_device

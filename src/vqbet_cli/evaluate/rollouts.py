@@ -78,10 +78,14 @@ def run_episodes(
     are closed before the next batch's are made. `record=True` keeps every step's
     observation, action, state, codes, score and reward; a collection of RECORDED names
     keeps only those. With `render_size`, each episode keeps its frames.
+    A goal-conditioned policy is refused (no environment commands goals yet).
 
     Each episode's sampling stream is keyed by its seed, so the episodes' results do not
     depend on `batch_size` or `workers`: batch_size 1 is plain sequential evaluation."""
     from vqbet_cli.evaluate.budget import default_batch_size
+    from vqbet_cli.models.policy import refuse_goal_conditioned
+
+    refuse_goal_conditioned(policy, "running episodes")
 
     if batch_size is None:
         batch_size = default_batch_size(env_name, len(seeds))

@@ -12,9 +12,12 @@ class WindowChunkModel(nn.Module):
     """A policy model whose config names its observation window and action chunk.
 
     Subclasses set `cfg` and provide `obs_dim`, `action_dim` and `predict`; those drawing
-    random numbers at inference override `random_numbers`."""
+    random numbers at inference override `random_numbers`. A goal-conditioned model
+    (`goal_window` g > 0) reads windows of g goal observations followed by its h
+    observations, (B, g + h, O); its loss is given chunks for the h positions only."""
 
     cfg: Any
+    goal_window: int = 0
 
     @property
     def chunk(self) -> int:
@@ -23,6 +26,11 @@ class WindowChunkModel(nn.Module):
     @property
     def obs_window(self) -> int:
         return int(self.cfg.obs_window)
+
+    @property
+    def tokens(self) -> int:
+        """Observation tokens one prediction reads: the goal's, then the window's."""
+        return self.goal_window + self.obs_window
 
     @property
     def random_numbers(self) -> int:

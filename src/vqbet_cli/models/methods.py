@@ -43,9 +43,10 @@ class FitData:
     chunks: np.ndarray  # (N, n, A) the action chunk starting at every step
 
 
-# build(method config, obs_dim, action_dim, fit data or None, tokenizer or None) -> model;
-# without fit data the model is blank, for loading saved weights into.
-Builder = Callable[[Any, int, int, "FitData | None", Any], "nn.Module"]
+# build(method config, obs_dim, action_dim, fit data or None, tokenizer or None, goal
+# window) -> model; without fit data the model is blank, for loading saved weights into.
+# A goal window g > 0 makes the model goal-conditioned (WindowChunkModel.goal_window).
+Builder = Callable[[Any, int, int, "FitData | None", Any, int], "nn.Module"]
 
 
 def _installed() -> None:
@@ -93,36 +94,51 @@ def fit_normalizers(model: nn.Module, fit: FitData) -> None:
 
 
 def _build_vqbet(
-    cfg: VQBeTConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+    cfg: VQBeTConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+    goal_window: int = 0,
 ) -> nn.Module:
     from vqbet_cli.models.normalize import Normalizer
     from vqbet_cli.models.vqbet import VQBeT
 
     if tokenizer is None:
         raise ValueError("vqbet is built with its tokenizer")
-    model = VQBeT(cfg, obs_dim, tokenizer)
+    model = VQBeT(cfg, obs_dim, tokenizer, goal_window)
     if fit is not None:
         model.obs_normalizer.load_state_dict(Normalizer.fit(fit.obs).state_dict())
     return model
 
 
 def _build_bc(
-    cfg: BCConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+    cfg: BCConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+    goal_window: int = 0,
 ) -> nn.Module:
     from vqbet_cli.models.baselines.bc import BCPolicy
 
-    model = BCPolicy(cfg, obs_dim, action_dim)
+    model = BCPolicy(cfg, obs_dim, action_dim, goal_window)
     if fit is not None:
         fit_normalizers(model, fit)
     return model
 
 
 def _build_bet(
-    cfg: BeTConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+    cfg: BeTConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+    goal_window: int = 0,
 ) -> nn.Module:
     from vqbet_cli.models.baselines.bet import BeTPolicy
 
-    model = BeTPolicy(cfg, obs_dim, action_dim)
+    model = BeTPolicy(cfg, obs_dim, action_dim, goal_window)
     if fit is not None:
         fit_normalizers(model, fit)
         model.fit_bins(fit.chunks)
@@ -147,9 +163,14 @@ def _diffusion_method(name: str, backbone: str) -> Method:
         _diffusion(name)
 
     def build(
-        mcfg: DiffusionConfig, obs_dim: int, action_dim: int, fit: FitData | None, tokenizer: Any
+        mcfg: DiffusionConfig,
+        obs_dim: int,
+        action_dim: int,
+        fit: FitData | None,
+        tokenizer: Any,
+        goal_window: int = 0,
     ) -> nn.Module:
-        model = _diffusion(name).DiffusionPolicy(mcfg, obs_dim, action_dim)
+        model = _diffusion(name).DiffusionPolicy(mcfg, obs_dim, action_dim, goal_window)
         if fit is not None:
             fit_normalizers(model, fit)
         return model
@@ -175,12 +196,16 @@ def build_model(
     action_dim: int,
     fit: FitData | None,
     tokenizer: Any,
+    goal_window: int = 0,
 ) -> nn.Module:
     """A method's model for a run's observation: over one state vector of `obs_dim`
     numbers, or, with cameras, behind an `ObservationEncoder` whose state parts hold
-    `obs_dim` numbers (`fit.obs` then holds those state rows)."""
+    `obs_dim` numbers (`fit.obs` then holds those state rows). `goal_window` g > 0: the
+    model reads g goal observations before its window (state observations only)."""
     if not observation.has_cameras:
-        return method.build(mcfg, obs_dim, action_dim, fit, tokenizer)
+        return method.build(mcfg, obs_dim, action_dim, fit, tokenizer, goal_window)
+    if goal_window:
+        raise NotAvailableError("goal conditioning over camera observations is not available yet")
     import numpy as np
 
     from vqbet_cli.models.normalize import Normalizer

@@ -130,6 +130,9 @@ class Policy:
         self.n_random = model.random_numbers
         self.sampling.validate(self.chunk)
         self.obs_window = model.obs_window
+        # A goal-conditioned model reads g goal observations before the window; they sit
+        # at the front of the history buffer (`set_goals`) and never shift.
+        self.goal_window = int(getattr(model, "goal_window", 0))
         self.obs_dim, self.action_dim = model.obs_dim, model.action_dim
         self.last_codes: np.ndarray | None = None
         # `fast`: run the traced sampling graph (see `_graph`); False: the eager modules.
@@ -165,9 +168,12 @@ class Policy:
         # microseconds of dispatch, a numpy one about one. Buffers are preallocated:
         # history (B, h, O); for closed loop, the running sums (B, n, A) of the predictions
         # made so far for each of the next n steps; for open loop, the chunk being executed.
+        # With goals, the history's first g rows hold each row's goal: (B, g + h, O).
         self._history = np.zeros(
-            (batch_size, self.obs_window, self.obs_dim), dtype=_numpy_dtype(self.dtype)
+            (batch_size, self.goal_window + self.obs_window, self.obs_dim),
+            dtype=_numpy_dtype(self.dtype),
         )
+        self._has_goals = False
         self._history_tensor = self._to_device(torch.from_numpy(self._history))
         self._no_uniforms = self._empty_uniforms(batch_size)
         self._sums = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
@@ -175,6 +181,26 @@ class Policy:
         self._queue = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
         self._queue_left = 0
         self._step = 0
+
+    def set_goals(self, goals: np.ndarray) -> None:
+        """Command each row's goal (goal-conditioned policies): (B, g, O) goal observations
+        in environment units, or (B, O), one observation repeated over the goal window.
+        Call after `reset`; the goal holds until the next reset."""
+        if not self.goal_window:
+            raise UsageError("this policy is not goal-conditioned: it takes no goals")
+        goals = np.asarray(goals, dtype=np.float32)
+        g, rows = self.goal_window, self.batch_size
+        if goals.ndim == 2:
+            goals = np.repeat(goals[:, None], g, axis=1)
+        if goals.shape != (rows, g, self.obs_dim):
+            raise UsageError(
+                f"expected goals of shape ({rows}, {g}, {self.obs_dim}) or ({rows},"
+                f" {self.obs_dim}), got {tuple(np.shape(goals))}"
+            )
+        if not np.isfinite(goals).all():
+            raise UsageError("goals hold NaN or inf")
+        self._history[:, :g] = goals
+        self._has_goals = True
 
     def keep_rows(self, rows: Sequence[int] | np.ndarray) -> None:
         """Continue with only these rows (in this order): finished episodes drop out."""
@@ -192,6 +218,11 @@ class Policy:
 
     def _predict(self) -> np.ndarray:
         """Chunks (B, n, A) in environment units for the current history."""
+        if self.goal_window and not self._has_goals:
+            raise UsageError(
+                f"this policy is goal-conditioned (a goal of {self.goal_window} observations):"
+                " command a goal first (set_goals)"
+            )
         uniforms = self._next_uniforms() if self.n_random else None
         # On the CPU the tensor shares the history buffer's memory; elsewhere it is a copy.
         history = self._history_tensor
@@ -334,12 +365,13 @@ class Policy:
         return action.astype(np.float32)
 
     def _push_history(self, obs: np.ndarray) -> None:
+        window = self._history[:, self.goal_window :] if self.goal_window else self._history
         if self._step == 0:
             # The first observation fills the window, as the training windows were padded.
-            self._history[:] = obs[:, None]
+            window[:] = obs[:, None]
         else:
-            self._history[:, :-1] = self._history[:, 1:]
-            self._history[:, -1] = obs
+            window[:, :-1] = window[:, 1:]
+            window[:, -1] = obs
 
     def act(self, obs: np.ndarray | Mapping[str, np.ndarray]) -> np.ndarray:
         """The action (A,) for one environment's observation: (O,) numbers, or named
@@ -350,6 +382,17 @@ class Policy:
             return self.act_batch(observations.batched(obs))[0]
         self._refuse_named_parts(obs)
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
+
+
+def refuse_goal_conditioned(policy: Policy, work: str) -> None:
+    """One clear line where `work` cannot command a goal-conditioned policy's goals yet."""
+    from vqbet_cli.errors import NotAvailableError
+
+    if policy.goal_window:
+        raise NotAvailableError(
+            f"the policy is goal-conditioned (a goal of {policy.goal_window} observations);"
+            f" {work} with commanded goals is not available yet"
+        )
 
 
 def _tensor(images: Any) -> Any:

@@ -18,12 +18,15 @@ from vqbet_cli.models.tokenizer import ActionTokenizer, combination_index
 class VQBeT(WindowChunkModel):
     """The trainable part of the policy; the tokenizer is held frozen beside it."""
 
-    def __init__(self, cfg: VQBeTConfig, obs_dim: int, tokenizer: ActionTokenizer) -> None:
+    def __init__(
+        self, cfg: VQBeTConfig, obs_dim: int, tokenizer: ActionTokenizer, goal_window: int = 0
+    ) -> None:
         super().__init__()
-        self.cfg, self.obs_dim = cfg, obs_dim
+        self.cfg, self.obs_dim, self.goal_window = cfg, obs_dim, goal_window
         tcfg = tokenizer.cfg
         self.obs_normalizer = Normalizer(obs_dim)
-        self.gpt = GPT(obs_dim, cfg.obs_window, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
+        # Goal tokens come first in the GPT's block, embedded as observations are.
+        self.gpt = GPT(obs_dim, self.tokens, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
         self.code_heads = CodeHeads(
             cfg.n_embd, tcfg.layers, tcfg.codebook_size, cfg.head_hidden, cfg.autoregressive
         )
@@ -88,9 +91,10 @@ class VQBeT(WindowChunkModel):
     def loss(
         self, obs: torch.Tensor, chunks: torch.Tensor, codes: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A);
-        `codes` (B, h, N_q): those chunks' codes where already known (`fixed_targets`)."""
-        feats = self.features(obs).flatten(0, 1)  # (B*h, C)
+        """Loss for windows obs (B, g + h, O) and each observation position's action chunk
+        (B, h, n, A); `codes` (B, h, N_q): those chunks' codes where already known
+        (`fixed_targets`). The g goal positions predict nothing."""
+        feats = self.features(obs)[:, -chunks.shape[1] :].flatten(0, 1)  # (B*h, C)
         target_chunks = chunks.flatten(0, 1)  # (B*h, n, A)
         tok = self.tokenizer
         codes = tok.encode(target_chunks) if codes is None else codes.flatten(0, 1)

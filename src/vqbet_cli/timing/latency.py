@@ -38,6 +38,7 @@ def latency_subject(policy: Any) -> LatencySubject:
     stream = measure.policy_observations(policy, measure.WARMUP + measure.LATENCY_CALLS)
     position = itertools.count()
     policy.reset(1)
+    measure.command_goals(policy)
 
     def act() -> None:
         policy.act(stream[next(position) % len(stream)])
@@ -65,7 +66,8 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     gpt = getattr(policy.model, "gpt", None)
     if gpt is None:
         return None
-    window = torch.from_numpy(measure.observations(policy.obs_dim, policy.obs_window, scale))
+    tokens = policy.goal_window + policy.obs_window
+    window = torch.from_numpy(measure.observations(policy.obs_dim, tokens, scale))
     with torch.inference_mode():
         normalised = policy.model.obs_normalizer(window[None].to(policy.device, policy.dtype))
         runner: Any = LastFeatures(gpt).eval()

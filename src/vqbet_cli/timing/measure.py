@@ -94,10 +94,19 @@ def obs_scale(model: torch.nn.Module) -> tuple[np.ndarray, np.ndarray] | None:
     return norm.mean.detach().double().cpu().numpy(), norm.std.detach().double().cpu().numpy()
 
 
+def command_goals(policy: Any) -> None:
+    """A goal-conditioned policy's rows given a goal (plausible observations: timing does
+    not depend on which goal); nothing for an unconditioned one."""
+    if getattr(policy, "goal_window", 0):
+        scale = obs_scale(policy.model)
+        policy.set_goals(observations(policy.obs_dim, policy.batch_size, scale))
+
+
 def batch_throughput(policy: Any) -> float:
     """`act_batch` actions/s at batch `BATCH` (the median call); resets the policy to it."""
     batch = batch_of(policy_observations(policy, BATCH))
     policy.reset(BATCH)
+    command_goals(policy)
     with torch.inference_mode():
         seconds = time_calls(lambda: policy.act_batch(batch), BATCH_CALLS, warmup=5)
     return BATCH / float(np.median(seconds))
@@ -200,7 +209,7 @@ def _train_steps(model: torch.nn.Module, device: torch.device, precision: str) -
     for module in getattr(model, "inference_modules", list)():
         module.to(device, torch.float32)
     generator = torch.Generator().manual_seed(0)
-    h, n, a = model.obs_window, model.chunk, model.action_dim
+    h, n, a = model.obs_window, model.chunk, model.action_dim  # chunks for the h positions
     obs = _training_windows(model, generator, device)
     chunks = torch.randn(TRAIN_BATCH, h, n, a, generator=generator).to(device)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -236,8 +245,9 @@ def _training_windows(model: Any, generator: torch.Generator, device: torch.devi
     encoder work a batch can ask for)."""
     h = model.obs_window
     encoder = getattr(model, "encoder", None)
-    if encoder is None:
-        return torch.randn(TRAIN_BATCH, h, model.obs_dim, generator=generator).to(device)
+    if encoder is None:  # a goal-conditioned model's windows begin with the goal's tokens
+        tokens = model.tokens
+        return torch.randn(TRAIN_BATCH, tokens, model.obs_dim, generator=generator).to(device)
     from vqbet_cli.models.observed import FrameWindows
 
     height, width = encoder.images.config.image_size

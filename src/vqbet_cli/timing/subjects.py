@@ -20,7 +20,9 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
         fields.update(scheduler="ddim", inference_steps=diffusion_steps)
     cfg = method.checked(from_dict(method.config_class, fields))  # the backbone by its name
     if reference.encoder is None:
-        model = method.build(cfg, reference.obs_dim, reference.action_dim, None, None)
+        model = method.build(
+            cfg, reference.obs_dim, reference.action_dim, None, None, reference.goal_window
+        )
     else:  # behind the same cameras and state parts as the reference
         model = build_model(
             method,

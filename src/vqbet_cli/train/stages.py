@@ -38,8 +38,9 @@ from vqbet_cli.data.demonstrations import (
     tokenizer_chunks,
     tokenizer_split,
 )
+from vqbet_cli.data.goals import GoalSampler
 from vqbet_cli.device import resolve_device
-from vqbet_cli.errors import DataError
+from vqbet_cli.errors import DataError, NotAvailableError
 from vqbet_cli.models.methods import FitData, Method, build_model, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.train.average import WeightAverage
@@ -216,6 +217,7 @@ def train_policy(
     from vqbet_cli.train.evaluation import PeriodicEvaluation, evaluation_env
 
     if tcfg.eval_every:
+        check_periodic_evaluation(cfg)
         evaluation_env(demos.env)  # refused now rather than at the first evaluation
     pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
     train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
@@ -230,13 +232,28 @@ def train_policy(
     dev = resolve_device(device)
     check_precision(tcfg.precision, dev)
     torch.manual_seed(tcfg.seed)
-    model = build_model(method, mcfg, cfg.observation, demos.obs_dim, demos.action_dim, fit, tok)
+    model = build_model(
+        method,
+        mcfg,
+        cfg.observation,
+        demos.obs_dim,
+        demos.action_dim,
+        fit,
+        tok,
+        cfg.goal.window,
+    )
     model.to(dev)
     if tok is not None:
         tok.to(dev)
     act_t = torch.from_numpy(demos.actions).to(dev)
     act_idx_t = torch.from_numpy(act_idx).to(dev)
-    observations = window_observations(demos, obs_idx, dev)
+    # Goals by hindsight from each window's episode, drawn per batch for `future` goals.
+    goals = (
+        GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2)
+        if cfg.goal.conditioned
+        else None
+    )
+    observations = window_observations(demos, obs_idx, dev, goals)
     sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
     out = Path(run) / POLICY
@@ -284,6 +301,7 @@ def train_policy(
         description="policy",
         hook=evaluation,
         average=average,
+        generators={"goals": goals.generator} if goals is not None else None,
     )
     model = trained.cpu()
     if tok is not None:
@@ -310,12 +328,29 @@ def train_policy(
     return metrics
 
 
-def window_observations(demos: Demonstrations, obs_idx: np.ndarray, device: torch.device) -> Any:
+def check_periodic_evaluation(cfg: RunConfig) -> None:
+    """Refuse evaluations during training (`eval_every`) that cannot run for `cfg`."""
+    if cfg.train.eval_every and cfg.goal.conditioned:
+        raise NotAvailableError(
+            "evaluating goal-conditioned policies during training (--eval-every) is not"
+            " available yet: it needs commanded goals"
+        )
+
+
+def window_observations(
+    demos: Demonstrations,
+    obs_idx: np.ndarray,
+    device: torch.device,
+    goals: GoalSampler | None = None,
+) -> Any:
     """`observations(rows)`: the observation windows of training rows, (B, h, O) state
-    windows, or, with cameras, `FrameWindows` holding each distinct frame of the batch once
-    (frames stay uint8 in memory; the encoder converts the ones a batch uses)."""
+    windows ((B, g + h, O) with `goals`, each row's goal first), or, with cameras,
+    `FrameWindows` holding each distinct frame of the batch once (frames stay uint8 in
+    memory; the encoder converts the ones a batch uses)."""
     obs_t = torch.from_numpy(demos.obs).to(device)
     obs_idx_t = torch.from_numpy(obs_idx).to(device)
+    if goals is not None:
+        return lambda rows: obs_t[torch.cat([goals(rows).to(device), obs_idx_t[rows]], dim=1)]
     if not demos.frames:
         return lambda rows: obs_t[obs_idx_t[rows]]
     from vqbet_cli.models.observed import FrameWindows

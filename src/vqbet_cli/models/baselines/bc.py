@@ -15,15 +15,17 @@ from vqbet_cli.models.normalize import Normalizer
 class BCPolicy(WindowChunkModel):
     """Deterministic regression of the normalised chunk (MSE); it draws no random numbers."""
 
-    def __init__(self, cfg: BCConfig, obs_dim: int, action_dim: int) -> None:
+    def __init__(self, cfg: BCConfig, obs_dim: int, action_dim: int, goal_window: int = 0) -> None:
         super().__init__()
-        self.cfg, self.obs_dim = cfg, obs_dim
+        # With a goal window this is goal-conditioned BC (GCBC): the goal's observations
+        # are flattened with the window's.
+        self.cfg, self.obs_dim, self.goal_window = cfg, obs_dim, goal_window
         self._action_dim = action_dim
         self.obs_normalizer = Normalizer(obs_dim)
         self.action_normalizer = Normalizer(action_dim)
         hidden = [cfg.hidden] * cfg.layers
         self.net = mlp(
-            [cfg.obs_window * obs_dim, *hidden, cfg.chunk * action_dim], dropout=cfg.dropout
+            [self.tokens * obs_dim, *hidden, cfg.chunk * action_dim], dropout=cfg.dropout
         )
 
     # The policy-model interface `Policy` runs.

@@ -24,16 +24,16 @@ from vqbet_cli.models.normalize import Normalizer
 class BeTPolicy(WindowChunkModel):
     """BeT over observation windows; one uniform number per row picks the bin."""
 
-    def __init__(self, cfg: BeTConfig, obs_dim: int, action_dim: int) -> None:
+    def __init__(self, cfg: BeTConfig, obs_dim: int, action_dim: int, goal_window: int = 0) -> None:
         super().__init__()
-        self.cfg, self.obs_dim = cfg, obs_dim
+        self.cfg, self.obs_dim, self.goal_window = cfg, obs_dim, goal_window
         self._action_dim = action_dim
         flat = cfg.chunk * action_dim
         self.obs_normalizer = Normalizer(obs_dim)
         self.action_normalizer = Normalizer(action_dim)
         # Bin centres in normalised flat-chunk units: a buffer, saved with the weights.
         self.register_buffer("centres", torch.zeros(cfg.bins, flat))
-        self.gpt = GPT(obs_dim, cfg.obs_window, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
+        self.gpt = GPT(obs_dim, self.tokens, cfg.n_layer, cfg.n_head, cfg.n_embd, cfg.dropout)
         self.bin_head = head_mlp(cfg.n_embd, cfg.head_hidden, cfg.bins)
         self.offset_head = head_mlp(cfg.n_embd, cfg.head_hidden, cfg.bins * flat)
 
@@ -76,9 +76,11 @@ class BeTPolicy(WindowChunkModel):
     def loss(
         self, obs: torch.Tensor, chunks: torch.Tensor, bins: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Loss for windows obs (B, h, O) and each position's action chunk (B, h, n, A);
-        `bins` (B, h): those chunks' bins where already known (`fixed_targets`)."""
-        feats = self.gpt(self.obs_normalizer(obs)).flatten(0, 1)  # (B*h, C)
+        """Loss for windows obs (B, g + h, O) and each observation position's action chunk
+        (B, h, n, A); `bins` (B, h): those chunks' bins where already known
+        (`fixed_targets`). The g goal positions predict nothing."""
+        feats = self.gpt(self.obs_normalizer(obs))[:, -chunks.shape[1] :]
+        feats = feats.flatten(0, 1)  # (B*h, C)
         target = self.action_normalizer(chunks.flatten(0, 1)).flatten(1)  # (B*h, n*A)
         bins = self.assign(target) if bins is None else bins.flatten()
         logits, offsets = self._heads(feats)

@@ -78,11 +78,11 @@ class FiLMResBlock(nn.Module):
 class ConvUNet(nn.Module):
     """Chi et al.'s temporal U-Net with `levels` resolutions of `hidden` channels."""
 
-    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int) -> None:
+    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int, tokens: int) -> None:
         super().__init__()
         c, k, g = cfg.hidden, cfg.kernel, cfg.groups
         self.step = StepEncoder(c)
-        cond = c + cfg.obs_window * obs_dim
+        cond = c + tokens * obs_dim
         self.stride = 2 ** (cfg.levels - 1)
         self.down = nn.ModuleList()
         for level in range(cfg.levels):
@@ -134,14 +134,14 @@ class ConvUNet(nn.Module):
 class TransformerDenoiser(nn.Module):
     """Action tokens (self-attention) cross-attending to [step token, obs tokens]."""
 
-    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int) -> None:
+    def __init__(self, cfg: DiffusionConfig, action_dim: int, obs_dim: int, tokens: int) -> None:
         super().__init__()
         d = cfg.hidden
         self.step = StepEncoder(d)
         self.action_in = nn.Linear(action_dim, d)
         self.obs_in = nn.Linear(obs_dim, d)
         self.action_pos = nn.Parameter(torch.zeros(1, cfg.chunk, d))
-        self.cond_pos = nn.Parameter(torch.zeros(1, 1 + cfg.obs_window, d))
+        self.cond_pos = nn.Parameter(torch.zeros(1, 1 + tokens, d))
         nn.init.normal_(self.action_pos, std=0.02)
         nn.init.normal_(self.cond_pos, std=0.02)
         self.cond_mlp = mlp([d, 4 * d, d], nn.Mish)
@@ -163,14 +163,18 @@ class TransformerDenoiser(nn.Module):
 class DiffusionPolicy(WindowChunkModel):
     """Diffusion Policy with the policy-model interface `Policy` runs (see VQBeT)."""
 
-    def __init__(self, cfg: DiffusionConfig, obs_dim: int, action_dim: int) -> None:
+    def __init__(
+        self, cfg: DiffusionConfig, obs_dim: int, action_dim: int, goal_window: int = 0
+    ) -> None:
         super().__init__()
         cfg.validate()
         self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
+        # Goal-conditioned: the goal's observations condition the denoiser with the window's.
+        self.goal_window = goal_window
         self.obs_normalizer = Normalizer(obs_dim)
         self.action_normalizer = Normalizer(action_dim)
         net = ConvUNet if cfg.backbone == "conv" else TransformerDenoiser
-        self.net = net(cfg, action_dim, obs_dim)
+        self.net = net(cfg, action_dim, obs_dim, self.tokens)
         betas = make_betas(cfg.beta_schedule, cfg.train_steps, cfg.beta_start, cfg.beta_end)
         self.schedule = NoiseSchedule(betas, cfg.clip_sample)
 

@@ -1,0 +1,72 @@
+"""Goals by hindsight: the steps a training window is conditioned on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vqbet_cli.config import GoalConfig
+from vqbet_cli.data.demonstrations import step_windows
+from vqbet_cli.data.goals import GoalSampler, final_goal_indices, future_goal_indices
+
+# Episodes of 5, 2 and 7 steps: global steps 0-4, 5-6, 7-13.
+ENDS = np.array([5, 7, 14])
+EPISODE_OF = np.repeat(np.arange(3), np.diff(np.concatenate([[0], ENDS])))
+
+
+def test_final_goals_are_the_episodes_last_steps_padded_at_its_start() -> None:
+    windows = step_windows(ENDS, np.arange(3))
+    goals = final_goal_indices(ENDS, windows, 3)
+    assert goals.shape == (14, 3)
+    np.testing.assert_array_equal(goals[0], [2, 3, 4])  # every step of episode 0 alike
+    np.testing.assert_array_equal(goals[4], [2, 3, 4])
+    # An episode shorter than the goal window repeats its first step.
+    np.testing.assert_array_equal(goals[5], [5, 5, 6])
+    np.testing.assert_array_equal(goals[13], [11, 12, 13])
+
+
+def test_future_goals_lie_after_the_window_in_its_own_episode() -> None:
+    windows = step_windows(ENDS, np.arange(3))
+    rng = np.random.default_rng(0)
+    starts = np.concatenate([[0], ENDS[:-1]])
+    for _ in range(50):
+        goals = future_goal_indices(ENDS, windows, 3, rng.random(len(windows)))
+        now = starts[windows[:, 0]] + windows[:, 1]
+        last = ENDS[windows[:, 0]] - 1
+        # Same episode only, and strictly after the window's step unless it is the last.
+        assert (EPISODE_OF[goals] == windows[:, :1]).all()
+        after = now < last
+        assert (goals[after] > now[after, None]).all()
+        assert (goals[~after] == now[~after, None]).all()
+        # A segment of consecutive steps, the first one repeated where it was clipped.
+        assert (np.diff(goals, axis=1) >= 0).all() and (np.diff(goals, axis=1) <= 1).all()
+
+
+def test_future_goal_ends_cover_every_later_step() -> None:
+    windows = np.array([[2, 1]])  # episode 2, step 1 (global 8): futures end at 9 .. 13
+    ends = {
+        int(future_goal_indices(ENDS, windows, 1, np.array([u]))[0, 0])
+        for u in np.linspace(0, 0.999, 200)
+    }
+    assert ends == {9, 10, 11, 12, 13}
+    # u just below 1 never passes the episode's end.
+    assert future_goal_indices(ENDS, windows, 2, np.array([1 - 1e-12]))[0].tolist() == [12, 13]
+
+
+@pytest.mark.parametrize("source", ["final", "future"])
+def test_the_sampler_is_seeded_and_its_generator_restores(source: str) -> None:
+    windows = step_windows(ENDS, np.arange(3))
+    rows = torch.arange(14)
+    goal = GoalConfig(window=2, source=source)
+    first = GoalSampler(ENDS, windows, goal, seed=3)
+    again = GoalSampler(ENDS, windows, goal, seed=3)
+    a = first(rows)
+    assert a.shape == (14, 2)
+    torch.testing.assert_close(a, again(rows))
+    state = first.generator.get_state()
+    later = first(rows)
+    first.generator.set_state(state)
+    torch.testing.assert_close(first(rows), later)
+    if source == "future":  # drawn anew per batch: some row's goal changes
+        assert any(not torch.equal(first(rows), later) for _ in range(5))
