@@ -31,22 +31,21 @@ def test_train_goal_window_records_the_goal_spec(goal_run: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "command",
+    "command, says",
     [
-        ["eval", "--episodes", "1", "--no-plots"],
-        ["rollout", "--episodes", "1", "--out", "rolled.zarr"],
-        ["deploy", "--robot", "sim:pusht", "--episodes", "1"],
+        (["eval", "--episodes", "1", "--no-plots"], "command its goals (vqbet eval --goals"),
+        (["rollout", "--episodes", "1", "--out", "rolled.zarr"], "not available yet"),
+        (["deploy", "--robot", "sim:pusht", "--episodes", "1"], "not available yet"),
     ],
 )
 def test_commands_without_goals_refuse_a_goal_conditioned_policy(
-    cli, goal_run: Path, command: list[str]
+    cli, goal_run: Path, command: list[str], says: str
 ) -> None:
     source = ["--run", goal_run] if command[0] != "deploy" else ["--policy", goal_run]
     result = cli(*command, *source)
     assert result.code != 0
     (line,) = result.stderr.strip().splitlines()
-    assert "goal-conditioned (a goal of 2 observations)" in line
-    assert "not available yet" in line
+    assert "goal-conditioned (a goal of 2 observations)" in line and says in line
     assert not (goal_run / "eval").exists() and not Path("rolled.zarr").exists()
 
 
@@ -69,3 +68,69 @@ def test_a_bad_goal_source_is_refused_in_one_line(
     assert result.code == 2
     (line,) = result.stderr.strip().splitlines()
     assert "GoalConfig.source must be one of final, future" in line
+
+
+@pytest.fixture
+def pusht_goal_run(
+    cli, in_tmp: Path, pusht_subset: Path, tiny_config: Path, monkeypatch: pytest.MonkeyPatch
+) -> Path:
+    """A goal-conditioned run on 6 real PushT demos (their states give the goal poses),
+    evaluated in a PushT whose episodes are cut short."""
+    import yaml
+
+    from tests.train.test_eval_every import use_short_pusht
+
+    imported = cli(
+        "data", "import", pusht_subset, "--format", "diffusion-policy", "--out", "p.zarr"
+    )
+    assert imported.code == 0, imported.stderr
+    config = yaml.safe_load(tiny_config.read_text())
+    config["train"]["holdout_fraction"] = 0.34  # 2 of the 6 episodes held out: the goals'
+    Path("goal.yaml").write_text(yaml.safe_dump(config))
+    args = ["--data", "p.zarr", "--run", "runs/pg", "--config", "goal.yaml", "--device", "cpu"]
+    result = cli("train", *args, "--goal-window", "2", "--seed", "1")
+    assert result.code == 0, result.stderr
+    use_short_pusht(monkeypatch)
+    return Path("runs/pg")
+
+
+def test_eval_commands_random_goals_and_a_goals_file_repeats_them(
+    cli, pusht_goal_run: Path
+) -> None:
+    from vqbet_cli.cli.runopts import resolve_run
+    from vqbet_cli.data.demonstrations import split_episodes
+
+    args = ["--run", pusht_goal_run, "--episodes", "3", "--no-plots", "--json"]
+    drawn = cli("eval", *args, "--goals", "random")
+    assert drawn.code == 0, drawn.stderr
+    metrics = json.loads(drawn.stdout)
+    _, held = split_episodes(6, 0.34, 1)  # the run's held-out split (train.seed 1)
+    assert len(held) == 2
+    assert metrics["goals"] == {
+        "from": f"random: final observations of {len(held)} held-out episodes of p.zarr",
+        "count": 3,
+    }
+    (folder,) = (resolve_run(pusht_goal_run) / "eval").iterdir()
+    written = json.loads((folder / "goals.json").read_text())
+    assert [g["seed"] for g in written["goals"]] == [100000, 100001, 100002]
+    assert {g["source"]["episode"] for g in written["goals"]} <= set(held.tolist())
+    assert all(len(g["observations"]) == 2 for g in written["goals"])
+    # The same goals from the file: the same episodes, step for step.
+    again = cli("eval", *args, "--goals", folder / "goals.json")
+    assert again.code == 0, again.stderr
+    repeated = json.loads(again.stdout)
+    for key in ("final_coverage", "max_coverage", "success_rate"):
+        assert repeated[key] == metrics[key]
+    assert repeated["goals"]["from"] == str(folder / "goals.json")
+
+
+def test_goals_for_a_policy_that_takes_none_are_refused(cli, in_tmp: Path, tiny_data, tiny_config):
+    args = ["--data", tiny_data, "--run", "runs/plain", "--config", tiny_config, "--device", "cpu"]
+    assert cli("train", *args).code == 0
+    result = cli("eval", "--run", "runs/plain", "--episodes", "1", "--goals", "random")
+    assert result.code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert "not goal-conditioned: it takes no goals" in line
+    assert not Path("runs/plain/eval").exists()
+    stray = cli("eval", "--run", "runs/plain", "--goal-data", tiny_data)
+    assert stray.code == 2 and "--goal-data takes --goals random" in stray.stderr

@@ -152,6 +152,17 @@ def evaluate(
             " 'all': every kept checkpoint on the same seeds, ranked."
         ),
     ),
+    goals: str = typer.Option(
+        None,
+        "--goals",
+        help=(
+            "A goal-conditioned policy's commanded goals: 'random' (one per episode seed from"
+            " the data's held-out episodes) or a goals file (docs/goals.md)."
+        ),
+    ),
+    goal_data: Path = typer.Option(
+        None, "--goal-data", help="The store --goals random draws from (default: training data)."
+    ),
     since: int = typer.Option(
         None,
         "--since",
@@ -202,12 +213,17 @@ def evaluate(
         plots=plots,
         command=command_line(),
     )
+    if goal_data is not None and goals != "random":
+        raise UsageError("--goal-data takes --goals random")
+    commander = None if goals is None else _goal_commander(goals, goal_data)
     if checkpoint == ALL:
-        _sweep(run, policy, env, options, sampling, device, dtype, as_json, since or 0)
+        _sweep(run, policy, env, options, sampling, device, dtype, as_json, since or 0, commander)
         return
     step = parse_checkpoint(checkpoint)
     loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype)
     options = dataclasses.replace(options, out=eval_root, checkpoint=step)
+    if commander is not None:
+        options = commander(loaded, env, options)
     with progress_bar("evaluating", total=episodes) as bar:
         result = evaluate_policy(
             loaded, env, options, progress=lambda done, total: bar.update(done, total)
@@ -230,6 +246,7 @@ def _sweep(
     dtype: str,
     as_json: bool,
     since: int = 0,
+    commander: Any = None,
 ) -> None:
     """`--checkpoint all`: every kept checkpoint of the run (from step `since` on) on the
     same seeds, ranked."""
@@ -261,6 +278,7 @@ def _sweep(
             dtype=dtype,
             announce=announce,
             since=since,
+            goals=commander,
         )
     if as_json:
         print_json(result)
@@ -268,6 +286,21 @@ def _sweep(
         _print_sweep(result)
     written = sum(row["eval"] is not None for row in result["checkpoints"])
     err.print(f"wrote {written} evaluations in {root / 'eval'}", highlight=False)
+
+
+def _goal_commander(goals: str, data: Path | None) -> Any:
+    """`(policy, env, options) -> options` commanding the goals `--goals` names, one per
+    episode seed (drawn or read once, the same for every checkpoint of a sweep)."""
+
+    def command(loaded: Any, env: str, options: Any) -> Any:
+        from vqbet_cli.evaluate.goals import commanded_goals
+
+        seeds = list(range(options.seed, options.seed + options.episodes))
+        chosen, where = commanded_goals(goals, loaded, env, seeds, data)
+        err.print(f"goals: {where}", highlight=False)
+        return dataclasses.replace(options, goals=tuple(chosen), goals_from=where)
+
+    return command
 
 
 def _print_sweep(result: dict[str, Any]) -> None:

@@ -79,6 +79,9 @@ def rollout(
             raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
     loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype)
+    from vqbet_cli.models.policy import refuse_goal_conditioned
+
+    refuse_goal_conditioned(loaded, "rolling out")  # vqbet eval --goals commands goals
     seeds = list(range(seed, seed + episodes))
     with progress_bar("rolling out", total=episodes) as bar:
         results = run_episodes(

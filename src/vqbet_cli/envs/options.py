@@ -9,12 +9,20 @@ import numpy as np
 
 def start_state(options: dict[str, Any] | None, size: int) -> np.ndarray | None:
     """`options["state"]` as `size` finite float64 numbers, or None when not given."""
-    if not options or "state" not in options:
+    return vector_option(options, "state", size)
+
+
+def vector_option(options: dict[str, Any] | None, name: str, size: int) -> np.ndarray | None:
+    """`options[name]` as `size` finite float64 numbers, or None when not given."""
+    if not options or name not in options:
         return None
-    state = np.asarray(options["state"], dtype=np.float64)
-    if state.shape != (size,) or not np.all(np.isfinite(state)):
-        raise ValueError(f"options['state'] must be {size} finite numbers")
-    return state
+    try:
+        value = np.asarray(options[name], dtype=np.float64)
+    except (TypeError, ValueError):
+        value = np.zeros(0)
+    if value.shape != (size,) or not np.all(np.isfinite(value)):
+        raise ValueError(f"options[{name!r}] must be {size} finite numbers")
+    return value
 
 
 def checked_render_mode(render_mode: str | None) -> str | None:

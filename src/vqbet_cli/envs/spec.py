@@ -41,6 +41,23 @@ class PlotScene:
 
 
 @dataclass(frozen=True)
+class GoalTask:
+    """How an environment is commanded a goal (goal-conditioned policies, docs/goals.md).
+
+    A goal is drawn from an episode of the data: the policy is given that episode's last
+    observations, and the environment the `command` the episode fulfilled, a JSON-able
+    mapping whose keys the environment documents in `keys_help`."""
+
+    # The stored keys `command` reads, besides the observations.
+    keys: tuple[str, ...]
+    # An episode's arrays {key: (T, ...)} -> the command it fulfilled.
+    command: Callable[[Mapping[str, Any]], dict[str, Any]]
+    # A command -> the `reset(options=...)` entries that command it to the environment.
+    reset_options: Callable[[Mapping[str, Any]], dict[str, Any]]
+    keys_help: str
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     name: str
     # The environment's class (a gymnasium.Env), loaded on call: its module imports then.
@@ -81,6 +98,8 @@ class EnvSpec:
     # For an environment observed through cameras: recorded states (T, S) -> the vectors
     # (T, O) its plot scene draws, so evaluations record states rather than frames.
     plot_states: Callable[[Any], Any] | None = None
+    # How a goal is commanded to the environment (None: it takes no goals).
+    goals: GoalTask | None = None
 
     def make(self, **kwargs: Any) -> Any:
         """A new instance of the environment."""

@@ -65,10 +65,12 @@ class _Envs:
         self.envs = {row: make_env(env_name, **kwargs) for row in rows}
         self.render = render_size is not None
 
-    def reset(self, seeds: dict[int, int]) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
+    def reset(
+        self, seeds: dict[int, tuple[int, dict[str, Any] | None]]
+    ) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
         out = {}
-        for row, seed in seeds.items():
-            obs, _ = self.envs[row].reset(seed=seed)
+        for row, (seed, options) in seeds.items():
+            obs, _ = self.envs[row].reset(seed=seed, options=options)
             out[row] = (obs, self._frame(row))
         return out
 
@@ -169,10 +171,14 @@ class EnvGroup:
         for conn in self._conns:
             _answer(conn)
 
-    def reset(self, seeds: list[int]) -> tuple[observations.Batch, list[np.ndarray | None]]:
+    def reset(
+        self, seeds: list[int], options: list[dict[str, Any] | None] | None = None
+    ) -> tuple[observations.Batch, list[np.ndarray | None]]:
         """First observations (n, O), or {part: (n, ...)} for named parts, and frames of
-        every row, env row i seeded seeds[i]."""
-        by_row = self._call("reset", {row: seed for row, seed in enumerate(seeds)}, ())
+        every row, env row i seeded seeds[i] (and reset with options[i]: a commanded goal)."""
+        options = options if options is not None else [None] * len(seeds)
+        per_row = {row: (seed, options[row]) for row, seed in enumerate(seeds)}
+        by_row = self._call("reset", per_row, ())
         obs = observations.stack([by_row[row][0] for row in range(self.n)])
         return obs, [by_row[row][1] for row in range(self.n)]
 

@@ -7,9 +7,9 @@ step for every environment still running (`act_batch`); finished ones drop out.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from vqbet_cli.errors import UsageError
 from vqbet_cli.evaluate.envgroup import EnvGroup, StepResult, scalar_info
 from vqbet_cli.models.policy import Policy
 from vqbet_cli.stats import latency_summary, proportion_interval
+
+if TYPE_CHECKING:
+    from vqbet_cli.evaluate.goals import CommandedGoal
 
 Progress = Callable[[int, int], None]
 # What `record=True` keeps of every step; `record` may also name a subset of these.
@@ -72,20 +75,20 @@ def run_episodes(
     workers: int = 1,
     progress: Progress | None = None,
     timing: Timing | None = None,
+    goals: Sequence[CommandedGoal] | None = None,
 ) -> list[Episode]:
     """One episode per seed, `batch_size` environments at a time over `workers` processes
     (default: as many as fit in memory, `default_batch_size`); each batch's environments
     are closed before the next batch's are made. `record=True` keeps every step's
     observation, action, state, codes, score and reward; a collection of RECORDED names
-    keeps only those. With `render_size`, each episode keeps its frames.
-    A goal-conditioned policy is refused (no environment commands goals yet).
+    keeps only those. With `render_size`, each episode keeps its frames. A goal-conditioned
+    policy takes `goals`, one per seed (evaluate/goals.py): episode i is commanded goals[i].
 
     Each episode's sampling stream is keyed by its seed, so the episodes' results do not
     depend on `batch_size` or `workers`: batch_size 1 is plain sequential evaluation."""
     from vqbet_cli.evaluate.budget import default_batch_size
-    from vqbet_cli.models.policy import refuse_goal_conditioned
 
-    refuse_goal_conditioned(policy, "running episodes")
+    check_goals(policy, env_name, seeds, goals)
 
     if batch_size is None:
         batch_size = default_batch_size(env_name, len(seeds))
@@ -104,8 +107,32 @@ def run_episodes(
             if progress:
                 progress(before + done_in_batch, len(seeds))
 
-        results += _run_batch(policy, env_name, batch, kept, render_size, workers, timing, report)
+        commanded = None if goals is None else goals[begin : begin + batch_size]
+        results += _run_batch(
+            policy, env_name, batch, kept, render_size, workers, timing, report, commanded
+        )
     return results
+
+
+def check_goals(
+    policy: Policy, env_name: str, seeds: Sequence[int], goals: Sequence[CommandedGoal] | None
+) -> None:
+    """Goals where the policy is goal-conditioned and none where it is not, one per seed;
+    one clear line otherwise."""
+    if policy.goal_window and goals is None:
+        raise UsageError(
+            f"the policy is goal-conditioned (a goal of {policy.goal_window} observations):"
+            " command its goals (vqbet eval --goals random, or --goals FILE)"
+        )
+    if goals is None:
+        return
+    if not policy.goal_window:
+        raise UsageError("the policy is not goal-conditioned: it takes no goals")
+    from vqbet_cli.evaluate.goals import goal_task
+
+    goal_task(env_name)  # the environment takes goals
+    if [goal.seed for goal in goals] != list(seeds):
+        raise UsageError("commanded goals must name the episode seeds, one each, in order")
 
 
 def recorded_fields(record: bool | Collection[str]) -> frozenset[str]:
@@ -127,19 +154,26 @@ def _run_batch(
     workers: int,
     timing: Timing,
     report: Callable[[int], None],
+    goals: Sequence[CommandedGoal] | None = None,
 ) -> list[Episode]:
     from vqbet_cli.envs.registry import get_spec
 
-    score_key = get_spec(env_name).score
+    spec = get_spec(env_name)
+    score_key = spec.score
     episodes = [Episode(seed) for seed in seeds]
+    options = None
+    if goals is not None and spec.goals is not None:
+        options = [spec.goals.reset_options(goal.command) for goal in goals]
     with EnvGroup(env_name, len(seeds), workers=workers, render_size=render_size) as envs:
         start = time.perf_counter()
-        obs, frames = envs.reset(seeds)
+        obs, frames = envs.reset(seeds, options)
         timing.env_s += time.perf_counter() - start
         for episode, frame in zip(episodes, frames, strict=True):
             if frame is not None:
                 episode.frames.append(frame)
         policy.reset(len(seeds), keys=seeds)
+        if goals is not None:
+            policy.set_goals(np.stack([goal.observations for goal in goals]))
         active = list(range(len(seeds)))  # rows of `episodes` still running, in policy order
         while active:
             start = time.perf_counter()
@@ -197,13 +231,30 @@ def _record_step(
 
 
 def measure_latency(
-    policy: Policy, env_name: str, seed: int, steps: int = 200, warmup: int = 20
+    policy: Policy,
+    env_name: str,
+    seed: int,
+    steps: int = 200,
+    warmup: int = 20,
+    goal: CommandedGoal | None = None,
 ) -> dict[str, float]:
-    """Per-step time of `act()` on one environment, after warm-up."""
+    """Per-step time of `act()` on one environment, after warm-up (commanded `goal`, for a
+    goal-conditioned policy)."""
+    from vqbet_cli.envs.registry import get_spec
+
     env = make_env(env_name)
-    try:
-        obs, _ = env.reset(seed=seed)
+    task = get_spec(env_name).goals
+    options = task.reset_options(goal.command) if goal is not None and task else None
+
+    def new_episode() -> Any:
+        obs, _ = env.reset(seed=seed, options=options)
         policy.reset(1)
+        if goal is not None:
+            policy.set_goals(goal.observations[None])
+        return obs
+
+    try:
+        obs = new_episode()
         times = []
         for step in range(steps + warmup):
             start = time.perf_counter()
@@ -213,8 +264,7 @@ def measure_latency(
                 times.append(elapsed)
             obs, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
-                obs, _ = env.reset(seed=seed)
-                policy.reset(1)
+                obs = new_episode()
     finally:
         env.close()
     return latency_summary(times)

@@ -30,6 +30,7 @@ from vqbet_cli.evaluate.rollouts import (
 
 if TYPE_CHECKING:
     from vqbet_cli.evaluate.datasets import DataSide
+    from vqbet_cli.evaluate.goals import CommandedGoal
     from vqbet_cli.models.policy import Policy
 
 __all__ = ["EvalOptions", "Evaluation", "evaluate_policy", "eval_folder_name", "find_data_side"]
@@ -57,6 +58,10 @@ class EvalOptions:
     checkpoint: int | str | None = None  # the checkpoint evaluated, named in the folder
     # Recorded in metrics.json and report.md; None: this process's command line.
     command: str | None = None
+    # A goal-conditioned policy's commanded goals, one per seed (evaluate/goals.py), and
+    # where they came from ("random" from a store, or a goals file), for metrics.json.
+    goals: tuple[CommandedGoal, ...] | None = None
+    goals_from: str | None = None
 
 
 @dataclass
@@ -120,6 +125,7 @@ def evaluate_policy(
         workers=options.workers,
         progress=progress,
         timing=timing,
+        goals=options.goals,
     )
     wall = time.perf_counter() - start
     labels = data_side.labels if data_side is not None else None
@@ -131,7 +137,10 @@ def evaluate_policy(
     metrics["env_s"] = round(timing.env_s, 2)
     metrics["batch"], metrics["workers"] = batch, options.workers
     if options.latency:
-        metrics.update(measure_latency(policy, env, options.seed))
+        goal = options.goals[0] if options.goals else None
+        metrics.update(measure_latency(policy, env, options.seed, goal=goal))
+    if options.goals is not None:
+        metrics["goals"] = {"from": options.goals_from, "count": len(options.goals)}
     metrics["policy"] = policy.info.get("path")
     metrics["policy_hash"] = policy.info.get("content_hash")
     metrics["sampling"] = vars(policy.sampling)
@@ -144,6 +153,10 @@ def evaluate_policy(
             env, options.seed, options.episodes, options.checkpoint
         )
         _write(folder, policy, env, metrics, episodes, data_side, plots)
+        if options.goals is not None:
+            from vqbet_cli.evaluate.goals import GOALS_FILE, write_goals
+
+            write_goals(folder / GOALS_FILE, env, options.goals)
     return Evaluation(summary, metrics, episodes, folder)
 
 

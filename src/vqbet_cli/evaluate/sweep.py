@@ -55,13 +55,15 @@ def sweep_checkpoints(
     announce: Announce | None = None,
     note: Note | None = None,
     since: int = 0,
+    goals: Callable[[Any, str, EvalOptions], EvalOptions] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every checkpoint of `kept_checkpoints(run)` with `options` (the same seeds
     for all); the rows ranked by the environment's main metric, highest first.
 
     `env`: the environment (default: the policy's); `since`: the first training step
-    compared (a long run's late checkpoints only); `sampling`: overrides of the run's
-    recommended sampling (None values keep it). Returns {env, metric, episodes, seed0,
+    compared (a long run's late checkpoints only); `goals`: `(policy, env, options) ->
+    options` commanding a goal-conditioned run's goals, called once; `sampling`: overrides
+    of the run's recommended sampling (None values keep it). Returns {env, metric, episodes, seed0,
     checkpoints: rows, best_step, best_checkpoint, METRIC: the best value}; each row has
     the checkpoint, its training step, the metric's mean and 95% interval, the success
     rate, the seconds it took and the folder written (None without `options.out`)."""
@@ -90,6 +92,8 @@ def sweep_checkpoints(
             if options.compare_data or options.data is not None:
                 data_side = find_data_side(options.data, policy.info, env, note)
             each = dataclasses.replace(options, compare_data=False, data=None)
+            if goals is not None:  # the same goals for every checkpoint
+                each = goals(policy, env, each)
         progress = announce(index + 1, len(checkpoints), checkpoint) if announce else None
         result = evaluate_policy(
             policy,

@@ -220,7 +220,7 @@ def train_policy(
         check_periodic_evaluation(cfg)
         evaluation_env(demos.env)  # refused now rather than at the first evaluation
     pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
-    train_eps, _ = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
+    train_eps, hold_eps = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
     if (warning := _config_warning(demos, train_eps, mcfg)) is not None:
         from vqbet_cli.console import err
 
@@ -311,6 +311,9 @@ def train_policy(
         "final": result.last_metrics,
         "params": sum(p.numel() for p in model.parameters()),
     }
+    if cfg.goal.conditioned:
+        # Where commanded goals come from by default (`vqbet eval --goals random`).
+        metrics["holdout_episodes"] = hold_eps.tolist()
     if (evals := evaluation.summary()) is not None:
         metrics["evals"] = evals
     save_policy(out, model, metrics, demos, tok_hash, cfg)

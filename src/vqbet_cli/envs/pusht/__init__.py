@@ -2,14 +2,15 @@
 
 `env` the simulator, `geometry` the shapes, `render` its frames, `metrics` its metrics and
 outcome labels, `scene` its plot, `replay` the check against the human demos, `source`
-where those demos are published, `importing` how their buffers become episode stores.
+where those demos are published, `importing` how their buffers become episode stores,
+`goals` the goal poses a goal-conditioned policy is commanded.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from vqbet_cli.envs.pusht import importing, metrics, replay, scene, source
+from vqbet_cli.envs.pusht import goals, importing, metrics, replay, scene, source
 from vqbet_cli.envs.spec import EnvSpec, PlotScene
 
 
@@ -36,6 +37,7 @@ SPEC = EnvSpec(
     headline=("final_coverage", "max_coverage", "success_rate", "entropy_bits"),
     memory_mb=0.5,  # benchmarks/performance/env_memory.py: 0.5 MB per instance
     camera_env="pusht-image",
+    goals=goals.GOALS,
 )
 
 # Diffusion Policy's image task: the same simulator observed as the rendered 96x96 frame
@@ -51,6 +53,7 @@ IMAGE_SPEC = dataclasses.replace(
     memory_mb=0.6,  # benchmarks/performance/env_memory.py: 0.6 MB per instance
     options={"obs_mode": "image"},
     camera_env=None,
+    goals=None,  # goals over camera observations are not available yet
     plot_states=scene.keypoint_vectors,
 )
 

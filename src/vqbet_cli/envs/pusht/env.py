@@ -21,7 +21,7 @@ import pymunk
 from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
-from vqbet_cli.envs.options import checked_render_mode, start_state
+from vqbet_cli.envs.options import checked_render_mode, start_state, vector_option
 from vqbet_cli.envs.pusht.geometry import (
     AGENT_RADIUS,
     GOAL_POSE,
@@ -79,9 +79,11 @@ def t_polygon(pose: Sequence[float]) -> Polygon:
 _GOAL_POLYGON = t_polygon(GOAL_POSE)
 
 
-def coverage(block_pose: Sequence[float]) -> float:
-    """Share of the goal T's area that the block covers."""
-    return float(_GOAL_POLYGON.intersection(t_polygon(block_pose)).area / _GOAL_POLYGON.area)
+def coverage(block_pose: Sequence[float], goal_pose: Sequence[float] | None = None) -> float:
+    """Share of the goal T's area that the block covers (the task's goal pose, or a
+    commanded one)."""
+    goal = _GOAL_POLYGON if goal_pose is None else t_polygon(goal_pose)
+    return float(goal.intersection(t_polygon(block_pose)).area / goal.area)
 
 
 class PushTSim:
@@ -195,7 +197,9 @@ class PushTEnv(gym.Env):
     """Gymnasium PushT with the 20-number keypoint observation, or an image observation.
 
     reset(seed=S) draws the start state like the original; reset(options={"state": s})
-    starts from a given 5-number state (agent x, y, block x, y, block angle).
+    starts from a given 5-number state (agent x, y, block x, y, block angle), and
+    options={"goal_pose": (x, y, angle)} commands another goal for the episode (coverage
+    and success are then against it; a goal-conditioned policy's commanded goal).
 
     obs_mode="image" observes {"img": (image_size, image_size, 3) uint8 RGB frame,
     "agent_pos": (2,) float32 agent x, y in world pixels}, the keys and layout of the
@@ -246,12 +250,15 @@ class PushTEnv(gym.Env):
         self.sim = PushTSim()
         self._steps = 0
         self._start_angle = 0.0
+        self.goal_pose: tuple[float, ...] | None = None  # None: the task's GOAL_POSE
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
         state = start_state(options, 5)
+        goal = vector_option(options, "goal_pose", 3)
+        self.goal_pose = None if goal is None else tuple(float(v) for v in goal)
         if state is None:
             start_seed = seed if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
             state = legacy_seed_state(start_seed)
@@ -298,11 +305,12 @@ class PushTEnv(gym.Env):
     def _draw(self, size: int) -> np.ndarray:
         from vqbet_cli.envs.pusht.render import render_pusht
 
-        return render_pusht(self.sim.agent_pos, self.sim.block_pose, size=size)
+        goal = {} if self.goal_pose is None else {"goal_pose": self.goal_pose}
+        return render_pusht(self.sim.agent_pos, self.sim.block_pose, size=size, **goal)
 
     def _info(self) -> dict[str, Any]:
         pose = self.sim.block_pose
-        cov = coverage(pose)
+        cov = coverage(pose, self.goal_pose)
         return {
             "coverage": cov,
             "is_success": cov > SUCCESS_COVERAGE,

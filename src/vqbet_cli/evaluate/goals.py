@@ -1,0 +1,230 @@
+"""Commanded goals for evaluating goal-conditioned policies (`vqbet eval --goals`).
+
+A goal is drawn from an episode of a store: the policy is given the episode's last g
+observations (as `final` training goals are), and the environment the command that episode
+fulfilled (its `EnvSpec.goals`, e.g. PushT's final block pose). Evaluation episode seed s
+always draws the same episode, whatever the batch or the other seeds: every method
+evaluated on the same seeds and data sees the same goals. A goal set is written as JSON
+beside the evaluation, and a goals file in that form commands exactly those goals again.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vqbet_cli.errors import DataError, UsageError
+
+GOALS_FILE = "goals.json"  # beside an evaluation's metrics.json
+GOALS_FORMAT = "vqbet-goals"
+GOALS_VERSION = 1
+# Mixed into each episode seed's generator, so goal draws are a stream of their own.
+GOAL_STREAM = 7_001
+
+
+@dataclass(frozen=True)
+class CommandedGoal:
+    """One evaluation episode's goal: what the policy is given and the environment told."""
+
+    seed: int  # the evaluation episode's environment seed
+    observations: np.ndarray  # (g, O) float32, in environment units
+    command: dict[str, Any]  # the environment's reset options for it (EnvSpec.goals)
+    source: dict[str, Any] = field(default_factory=dict)  # {"data", "episode"} when drawn
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "seed": self.seed,
+            "command": self.command,
+            "observations": self.observations.tolist(),
+            **({"source": self.source} if self.source else {}),
+        }
+
+
+def goal_task(env: str) -> Any:
+    """The environment's GoalTask, or one clear refusal where it takes no goals."""
+    from vqbet_cli.envs.registry import get_spec
+
+    task = get_spec(env).goals
+    if task is None:
+        raise UsageError(f"{env} takes no commanded goals (environments that do: {_with_goals()})")
+    return task
+
+
+def _with_goals() -> str:
+    from vqbet_cli.envs.registry import env_names, get_spec
+
+    return ", ".join(name for name in env_names() if get_spec(name).goals is not None) or "none"
+
+
+def final_observations(obs: np.ndarray, window: int) -> np.ndarray:
+    """An episode's last `window` observations (T, O) -> (window, O), its first repeated
+    where it is shorter, as `final` training goals are taken."""
+    index = np.maximum(np.arange(len(obs) - window, len(obs)), 0)
+    return np.asarray(obs, dtype=np.float32)[index]
+
+
+def draw_goals(
+    data: Path | str,
+    env: str,
+    window: int,
+    seeds: Sequence[int],
+    episodes: Sequence[int] | None = None,
+) -> list[CommandedGoal]:
+    """One goal per evaluation seed, each from an episode of `data` (of `episodes`, default
+    all) chosen by that seed alone."""
+    from vqbet_cli.data.demonstrations import role_key
+    from vqbet_cli.data.store import EpisodeStore
+
+    task = goal_task(env)
+    store = EpisodeStore.open(data)
+    obs_key = role_key(store, "obs", "obs")
+    missing = [key for key in task.keys if key not in store.keys]
+    if missing:
+        raise DataError(f"{data}: no key {', '.join(missing)} to draw {env} goals from")
+    pool = np.arange(store.n_episodes) if episodes is None else np.asarray(episodes, np.int64)
+    if len(pool) == 0:
+        raise DataError(f"{data}: no episodes to draw goals from")
+    goals = []
+    for seed in seeds:
+        episode = int(pool[np.random.default_rng([GOAL_STREAM, int(seed)]).integers(len(pool))])
+        arrays = store.episode(episode, [obs_key, *task.keys])
+        goals.append(
+            CommandedGoal(
+                seed=int(seed),
+                observations=final_observations(arrays[obs_key], window),
+                command=task.command(arrays),
+                source={"data": str(data), "episode": episode},
+            )
+        )
+    return goals
+
+
+def write_goals(path: Path, env: str, goals: Sequence[CommandedGoal]) -> None:
+    from vqbet_cli.artifacts.files import atomic_write_text
+
+    payload = {
+        "format": GOALS_FORMAT,
+        "version": GOALS_VERSION,
+        "env": env,
+        "goals": [goal.as_json() for goal in goals],
+    }
+    atomic_write_text(Path(path), json.dumps(payload, indent=1) + "\n")
+
+
+def read_goals(
+    path: Path, env: str, window: int, obs_dim: int, seeds: Sequence[int]
+) -> list[CommandedGoal]:
+    """The goals of a goals file for `seeds`, checked against the policy (its goal window
+    and observation size) and the environment; one clear line for anything that does not
+    fit."""
+    try:
+        payload = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such goals file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: not a goals file ({exc})") from None
+    if not isinstance(payload, dict) or payload.get("format") != GOALS_FORMAT:
+        raise UsageError(f'{path}: not a goals file (no "format": "{GOALS_FORMAT}")')
+    if payload.get("env") not in (None, env):
+        raise UsageError(f"{path}: goals for {payload.get('env')}, not {env}")
+    task = goal_task(env)
+    by_seed = {}
+    for entry in payload.get("goals", []):
+        goal = _goal_entry(path, entry, window, obs_dim)
+        try:
+            task.reset_options(goal.command)  # a command that does not fit is refused here
+        except (KeyError, TypeError, ValueError):
+            raise UsageError(
+                f"{path}: goal for seed {goal.seed} commands {goal.command}; {env} goals"
+                f" take {task.keys_help}"
+            ) from None
+        by_seed[goal.seed] = goal
+    absent = [seed for seed in seeds if seed not in by_seed]
+    if absent:
+        raise UsageError(
+            f"{path}: no goal for episode seed {absent[0]} ({len(absent)} of {len(seeds)}"
+            " seeds have none)"
+        )
+    return [by_seed[seed] for seed in seeds]
+
+
+def _goal_entry(path: Path, entry: Any, window: int, obs_dim: int) -> CommandedGoal:
+    if not isinstance(entry, dict) or not isinstance(entry.get("command"), dict):
+        raise UsageError(f"{path}: each goal needs a seed, a command and observations")
+    try:
+        seed = int(entry["seed"])
+        obs = np.asarray(entry["observations"], dtype=np.float32)
+    except (KeyError, TypeError, ValueError):
+        raise UsageError(f"{path}: each goal needs a seed, a command and observations") from None
+    given = tuple(obs.shape)
+    if given == (obs_dim,):  # one observation, repeated over the goal window
+        obs = np.repeat(obs[None], window, axis=0)
+    if obs.shape != (window, obs_dim):
+        raise UsageError(
+            f"{path}: goal for seed {seed} has observations of shape {given};"
+            f" the policy takes ({window}, {obs_dim}) or ({obs_dim},)"
+        )
+    if not np.isfinite(obs).all():
+        raise UsageError(f"{path}: goal for seed {seed} holds NaN or inf")
+    return CommandedGoal(seed, obs, dict(entry["command"]), dict(entry.get("source") or {}))
+
+
+def commanded_goals(
+    goals: str, policy: Any, env: str, seeds: Sequence[int], data: Path | None = None
+) -> tuple[list[CommandedGoal], str]:
+    """`vqbet eval --goals`: "random" draws one goal per seed from `data` (default: the
+    policy's training data, its held-out episodes), anything else is a goals file. Returns
+    the goals and a line saying where they came from."""
+    if not policy.goal_window:
+        raise UsageError("the policy is not goal-conditioned: it takes no goals")
+    if goals != "random":
+        return read_goals(Path(goals), env, policy.goal_window, policy.obs_dim, seeds), goals
+    root = Path(str(policy.info.get("path", "")).split("@")[0])
+    episodes = None
+    if data is None:
+        data = _training_data(policy, root)
+        episodes = _held_out(root, data)
+    drawn = draw_goals(data, env, policy.goal_window, seeds, episodes)
+    kind = f"{len(episodes)} held-out episodes" if episodes is not None else "its episodes"
+    return drawn, f"random: final observations of {kind} of {data}"
+
+
+def _training_data(policy: Any, root: Path) -> Path:
+    from vqbet_cli.artifacts.runs import load_run_config, locate_data
+
+    recorded = policy.info.get("data")
+    if recorded is None and (root / "config.yaml").exists():
+        recorded = load_run_config(root).data
+    located = locate_data(recorded, root) if recorded else None
+    if located is None:
+        where = recorded or "not recorded"
+        raise UsageError(
+            f"--goals random draws goals from the policy's training data ({where}), which is"
+            " not here: pass --goal-data STORE"
+        )
+    return Path(located)
+
+
+def _held_out(root: Path, data: Path) -> list[int] | None:
+    """The episodes of `data` the policy did not train on: from its run's config (the split
+    training made), else from its metrics.json; None where neither says (all episodes)."""
+    from vqbet_cli.artifacts.runs import POLICY, load_run_config
+    from vqbet_cli.data.demonstrations import episode_pool, split_episodes
+    from vqbet_cli.data.store import EpisodeStore
+
+    if (root / "config.yaml").exists() and (root / POLICY).is_dir():
+        cfg = load_run_config(root)
+        n = EpisodeStore.open(data).n_episodes
+        pool = episode_pool(n, cfg.data_fraction, cfg.train.seed)
+        _, held = split_episodes(n, cfg.train.holdout_fraction, cfg.train.seed, pool)
+        return held.tolist() or None
+    metrics = root / POLICY / "metrics.json"
+    if metrics.exists():
+        held = json.loads(metrics.read_text()).get("holdout_episodes")
+        return list(held) if held else None
+    return None

@@ -1,0 +1,109 @@
+"""Commanded goals: drawn from a store's episodes by seed, written and read back."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vqbet_cli.data.store import EpisodeStore
+from vqbet_cli.errors import DataError, UsageError
+from vqbet_cli.evaluate.goals import draw_goals, final_observations, read_goals, write_goals
+
+
+def make_goal_store(path: Path, episodes: int = 5) -> Path:
+    """PushT-shaped episodes whose observations and states name their episode and step."""
+    with EpisodeStore.create(path, env="pusht", fps=10, obs_keys=["obs"]) as store:
+        for e in range(episodes):
+            length = 4 + e
+            steps = np.arange(length, dtype=np.float32)[:, None]
+            obs = np.hstack([np.full((length, 1), e), steps, np.zeros((length, 18))])
+            state = np.hstack([np.zeros((length, 2)), 100 + 10 * e + steps, steps, 0.1 * steps])
+            store.append_episode(
+                {
+                    "obs": obs.astype(np.float32),
+                    "action": np.zeros((length, 2), np.float32),
+                    "state": state.astype(np.float32),
+                }
+            )
+    return path
+
+
+def test_final_observations_pad_a_short_episode_at_its_start() -> None:
+    obs = np.arange(6, dtype=np.float32).reshape(3, 2)
+    np.testing.assert_array_equal(final_observations(obs, 2), obs[1:])
+    np.testing.assert_array_equal(final_observations(obs, 4), obs[[0, 0, 1, 2]])
+
+
+def test_each_seed_draws_its_own_episode_whatever_the_other_seeds(tmp_path: Path) -> None:
+    store = make_goal_store(tmp_path / "g.zarr")
+    goals = draw_goals(store, "pusht", 2, [10, 11, 12, 13])
+    assert [g.seed for g in goals] == [10, 11, 12, 13]
+    alone = draw_goals(store, "pusht", 2, [12])[0]
+    assert alone.source == goals[2].source
+    np.testing.assert_array_equal(alone.observations, goals[2].observations)
+    for goal in goals:
+        episode = goal.source["episode"]
+        length = 4 + episode
+        # The episode's last two observations, and the block pose where it ended.
+        np.testing.assert_array_equal(goal.observations[:, 0], [episode, episode])
+        np.testing.assert_array_equal(goal.observations[:, 1], [length - 2, length - 1])
+        last = length - 1
+        assert goal.command["goal_pose"] == pytest.approx(
+            [100 + 10 * episode + last, last, 0.1 * last]
+        )
+    # Restricted to some episodes (a held-out split), only those are drawn.
+    held = draw_goals(store, "pusht", 2, range(40), episodes=[1, 3])
+    assert {g.source["episode"] for g in held} == {1, 3}
+
+
+def test_goals_are_refused_where_they_cannot_be_drawn(tmp_path: Path) -> None:
+    store = make_goal_store(tmp_path / "g.zarr")
+    with pytest.raises(UsageError, match="pusht-image takes no commanded goals"):
+        draw_goals(store, "pusht-image", 2, [0])
+    bare = tmp_path / "bare.zarr"
+    with EpisodeStore.create(bare, env="pusht", fps=10, obs_keys=["obs"]) as writer:
+        writer.append_episode({"obs": np.zeros((3, 20), np.float32), "action": np.zeros((3, 2))})
+    with pytest.raises(DataError, match="no key state"):
+        draw_goals(bare, "pusht", 2, [0])
+
+
+def test_a_goals_file_round_trips_and_is_checked(tmp_path: Path) -> None:
+    store = make_goal_store(tmp_path / "g.zarr")
+    goals = draw_goals(store, "pusht", 2, [0, 1, 2])
+    path = tmp_path / "goals.json"
+    write_goals(path, "pusht", goals)
+    back = read_goals(path, "pusht", 2, 20, [2, 0])
+    assert [g.seed for g in back] == [2, 0]
+    assert back[0].command == goals[2].command and back[0].source == goals[2].source
+    np.testing.assert_array_equal(back[1].observations, goals[0].observations)
+
+    def refused(payload: object, match: str, **where: object) -> None:
+        path.write_text(json.dumps(payload) if not isinstance(payload, str) else payload)
+        kwargs = {"env": "pusht", "window": 2, "obs_dim": 20, "seeds": [0]} | where
+        with pytest.raises(UsageError, match=match):
+            read_goals(path, **kwargs)
+
+    good = json.loads(json.dumps({"format": "vqbet-goals", "env": "pusht", "goals": []}))
+    entry = {"seed": 0, "command": {"goal_pose": [1, 2, 3]}, "observations": [0.0] * 20}
+    # One observation is repeated over the goal window.
+    (one,) = read_goals(_write(path, good, [entry]), "pusht", 2, 20, [0])
+    assert one.observations.shape == (2, 20)
+    refused("{", "not a goals file")
+    refused({"goals": []}, "not a goals file")
+    refused(good | {"env": "blockpush"}, "goals for blockpush, not pusht")
+    refused(good | {"goals": [entry]}, "no goal for episode seed 1", seeds=[0, 1])
+    refused(good | {"goals": [entry | {"observations": [0.0] * 19}]}, r"shape \(19,\)")
+    refused(good | {"goals": [entry | {"observations": [[0.0] * 20] * 3}]}, r"takes \(2, 20\)")
+    refused(good | {"goals": [entry | {"observations": [float("nan")] * 20}]}, "NaN")
+    refused(good | {"goals": [entry | {"command": {"pose": [1, 2, 3]}}]}, "goals take goal_pose")
+    refused(good | {"goals": [{"seed": 0}]}, "each goal needs a seed, a command")
+    with pytest.raises(UsageError, match="no such goals file"):
+        read_goals(tmp_path / "none.json", "pusht", 2, 20, [0])
+
+
+def _write(path: Path, payload: dict, goals: list) -> Path:
+    path.write_text(json.dumps(payload | {"goals": goals}))
+    return path
