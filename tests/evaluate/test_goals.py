@@ -107,3 +107,24 @@ def test_a_goals_file_round_trips_and_is_checked(tmp_path: Path) -> None:
 def _write(path: Path, payload: dict, goals: list) -> Path:
     path.write_text(json.dumps(payload | {"goals": goals}))
     return path
+
+
+def test_kitchen_goals_come_only_from_demos_that_did_four_tasks(tmp_path: Path) -> None:
+    from vqbet_cli.envs.kitchen.env import ORDERS, TASKS
+
+    path = tmp_path / "k.zarr"
+    modes = [5, -1, 17]  # the second demo did fewer than four tasks
+    with EpisodeStore.create(path, env="kitchen", fps=12.5, obs_keys=["obs"]) as store:
+        for e, mode in enumerate(modes):
+            obs = np.full((6, 30), e, dtype=np.float32)
+            store.append_episode(
+                {"obs": obs, "action": np.zeros((6, 9), np.float32)}, {"env_mode": mode}
+            )
+    goals = draw_goals(path, "kitchen", 3, range(30))
+    assert {g.source["episode"] for g in goals} == {0, 2}
+    for goal in goals:
+        mode = modes[goal.source["episode"]]
+        assert goal.command == {"tasks": [TASKS[i] for i in ORDERS[mode]]}
+        assert goal.observations.shape == (3, 30)
+    with pytest.raises(DataError, match="none of its 1 episodes gives a kitchen goal"):
+        draw_goals(path, "kitchen", 3, [0], episodes=[1])

@@ -48,13 +48,19 @@ class GoalTask:
     observations, and the environment the `command` the episode fulfilled, a JSON-able
     mapping whose keys the environment documents in `keys_help`."""
 
-    # The stored keys `command` reads, besides the observations.
+    # The stored keys and per-episode metadata `command` reads, besides the observations.
     keys: tuple[str, ...]
-    # An episode's arrays {key: (T, ...)} -> the command it fulfilled.
-    command: Callable[[Mapping[str, Any]], dict[str, Any]]
-    # A command -> the `reset(options=...)` entries that command it to the environment.
+    # An episode's arrays {key: (T, ...)} and metadata {name: value} -> the command it
+    # fulfilled, or None where it fulfilled none (such an episode gives no goal).
+    command: Callable[[Mapping[str, Any], Mapping[str, Any]], dict[str, Any] | None]
+    # A command -> the `reset(options=...)` entries that command it to the environment
+    # (a ValueError for one that does not fit).
     reset_options: Callable[[Mapping[str, Any]], dict[str, Any]]
     keys_help: str
+    meta_keys: tuple[str, ...] = ()
+    # The metric that ranks goal-conditioned evaluations (None: the environment's own, when
+    # that is already measured against the commanded goal).
+    main_metric: str | None = None
 
 
 @dataclass(frozen=True)

@@ -86,18 +86,31 @@ def draw_goals(
     missing = [key for key in task.keys if key not in store.keys]
     if missing:
         raise DataError(f"{data}: no key {', '.join(missing)} to draw {env} goals from")
+    absent = [name for name in task.meta_keys if name not in store.meta_keys]
+    if absent:
+        raise DataError(f"{data}: no episode metadata {', '.join(absent)} to draw {env} goals from")
+    meta = {name: store.meta(name) for name in task.meta_keys}
     pool = np.arange(store.n_episodes) if episodes is None else np.asarray(episodes, np.int64)
-    if len(pool) == 0:
-        raise DataError(f"{data}: no episodes to draw goals from")
+    # The episodes that fulfilled a command (a Kitchen demo that did 4 tasks), with it.
+    commands = {}
+    for episode in pool.tolist():
+        arrays = store.episode(episode, list(task.keys)) if task.keys else {}
+        fulfilled = task.command(arrays, {name: meta[name][episode] for name in meta})
+        if fulfilled is not None:
+            commands[episode] = fulfilled
+    if not commands:
+        raise DataError(f"{data}: none of its {len(pool)} episodes gives a {env} goal")
+    candidates = list(commands)
     goals = []
     for seed in seeds:
-        episode = int(pool[np.random.default_rng([GOAL_STREAM, int(seed)]).integers(len(pool))])
-        arrays = store.episode(episode, [obs_key, *task.keys])
+        pick = np.random.default_rng([GOAL_STREAM, int(seed)]).integers(len(candidates))
+        episode = candidates[int(pick)]
+        obs = store.episode(episode, [obs_key])[obs_key]
         goals.append(
             CommandedGoal(
                 seed=int(seed),
-                observations=final_observations(arrays[obs_key], window),
-                command=task.command(arrays),
+                observations=final_observations(obs, window),
+                command=commands[episode],
                 source={"data": str(data), "episode": episode},
             )
         )

@@ -44,6 +44,6 @@ def test_a_bad_goal_pose_is_refused(bad: object) -> None:
 
 def test_an_episodes_command_is_its_final_block_pose() -> None:
     states = np.array([[1, 2, 3, 4, 0.1], [5, 6, 7, 8, 0.2]], dtype=np.float32)
-    command = GOALS.command({"state": states})
+    command = GOALS.command({"state": states}, {})
     np.testing.assert_allclose(command["goal_pose"], [7, 8, 0.2], rtol=1e-6)
     assert GOALS.reset_options(command) == {"goal_pose": command["goal_pose"]}

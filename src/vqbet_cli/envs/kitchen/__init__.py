@@ -1,14 +1,15 @@
 """Franka Kitchen (gymnasium-robotics): 4 of 7 tasks in any order, 30-d state.
 
 `env` the simulator, `expert` the scripted expert, `metrics` its metrics and outcome
-labels, `importers` the published Kitchen data formats (BeT's arrays, D4RL and Minari).
+labels, `importers` the published Kitchen data formats (BeT's arrays, D4RL and Minari),
+`goals` the task sequences a goal-conditioned policy is commanded.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from vqbet_cli.envs.kitchen import metrics
+from vqbet_cli.envs.kitchen import goals, metrics
 from vqbet_cli.envs.kitchen.importers import KITCHEN_IMPORTERS
 from vqbet_cli.envs.spec import EnvSpec
 
@@ -42,4 +43,5 @@ SPEC = EnvSpec(
     # 10); the highest, rounded up. Mostly each instance's own MuJoCo model (54 MB, 30 of
     # them textures, loaded even when nothing is rendered).
     memory_mb=65.0,
+    goals=goals.GOALS,
 )

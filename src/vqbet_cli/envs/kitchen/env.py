@@ -154,6 +154,7 @@ class KitchenEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
         self._steps = 0
         self._fast_render = False
+        self._commanded: list[int] | None = None  # a commanded task sequence (goals.py)
 
     # The simulation, for scripted experts and tests (privileged state).
     @property
@@ -172,6 +173,9 @@ class KitchenEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        from vqbet_cli.envs.kitchen.goals import commanded_tasks
+
+        self._commanded = commanded_tasks(options) if options and "tasks" in options else None
         obs, _ = self._inner.reset(seed=seed)
         self._steps = 0
         return self._state(obs), self._info()
@@ -212,10 +216,16 @@ class KitchenEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         done = self.completed
-        return {
+        info = {
             "completed": [TASKS.index(t) for t in done],
             "n_completed": len(done),
             "tasks_done": min(len(done), self.n_tasks),
             "mode": order_mode(done),
             "is_success": len(done) >= self.n_tasks,
         }
+        if self._commanded is not None:
+            from vqbet_cli.envs.kitchen.goals import commanded_in_order
+
+            info["commanded"] = list(self._commanded)
+            info["commanded_done"] = commanded_in_order(self._commanded, info["completed"])
+        return info

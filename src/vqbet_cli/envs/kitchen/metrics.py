@@ -30,6 +30,13 @@ def kitchen_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
         task: sum(bool(tasks) and tasks[0] == i for tasks in completed)
         for i, task in enumerate(TASKS)
     }
+    if episodes and all("commanded_done" in e.final_info for e in episodes):
+        # Commanded task sequences (goals.py): tasks done in the commanded order, of 4, and
+        # goal_p1..goal_p4, the share of episodes that did at least the first k of them.
+        ordered = np.array([int(e.final_info["commanded_done"]) for e in episodes], np.float64)
+        metrics["goal_tasks_mean"] = mean_interval(ordered)
+        for k in range(1, 5):
+            metrics[f"goal_p{k}"] = proportion_interval(int((ordered >= k).sum()), n)
     return metrics
 
 

@@ -16,7 +16,7 @@ from vqbet_cli.envs.spec import GoalTask
 STATE_KEY = "state"
 
 
-def command(arrays: Mapping[str, Any]) -> dict[str, Any]:
+def command(arrays: Mapping[str, Any], meta: Mapping[str, Any]) -> dict[str, Any]:
     """The block's final pose in an episode, as the command {"goal_pose": [x, y, angle]}."""
     final = np.asarray(arrays[STATE_KEY], dtype=np.float64)[-1]
     return {"goal_pose": [float(v) for v in final[2:5]]}
