@@ -134,3 +134,31 @@ def test_goals_for_a_policy_that_takes_none_are_refused(cli, in_tmp: Path, tiny_
     assert not Path("runs/plain/eval").exists()
     stray = cli("eval", "--run", "runs/plain", "--goal-data", tiny_data)
     assert stray.code == 2 and "--goal-data takes --goals random" in stray.stderr
+
+
+def test_blockpush_goals_are_built_from_each_episodes_scene(
+    cli, in_tmp: Path, tiny_config: Path
+) -> None:
+    import yaml
+
+    collected = cli("data", "collect", "--env", "blockpush", "--episodes", "3", "--out", "b.zarr")
+    assert collected.code == 0, collected.stderr
+    config = yaml.safe_load(tiny_config.read_text())
+    config["tokenizer"]["chunk"] = 1
+    Path("bp.yaml").write_text(yaml.safe_dump(config))
+    args = ["--data", "b.zarr", "--run", "runs/bp", "--config", "bp.yaml", "--device", "cpu"]
+    assert cli("train", *args, "--goal-window", "2").code == 0
+    run = ["--run", "runs/bp", "--episodes", "2", "--no-plots", "--json"]
+    drawn = cli("eval", *run, "--goals", "random")
+    assert drawn.code == 0, drawn.stderr
+    metrics = json.loads(drawn.stdout)
+    assert 0.0 <= metrics["goal_success_rate"]["mean"] <= 1.0
+    (folder,) = Path("runs/bp/eval").iterdir()
+    written = json.loads((folder / "goals.json").read_text())["goals"]
+    # Commands only: the goal observations are each episode's own scene, built at reset.
+    assert all(
+        "observations" not in g and g["command"]["assignment"] in ([0, 1], [1, 0]) for g in written
+    )
+    again = cli("eval", *run, "--goals", folder / "goals.json")
+    assert again.code == 0, again.stderr
+    assert json.loads(again.stdout)["goal_success_rate"] == metrics["goal_success_rate"]

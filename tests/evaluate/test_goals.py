@@ -128,3 +128,15 @@ def test_kitchen_goals_come_only_from_demos_that_did_four_tasks(tmp_path: Path) 
         assert goal.observations.shape == (3, 30)
     with pytest.raises(DataError, match="none of its 1 episodes gives a kitchen goal"):
         draw_goals(path, "kitchen", 3, [0], episodes=[1])
+
+
+def test_a_scene_goal_is_built_from_the_episodes_first_observation() -> None:
+    from vqbet_cli.envs.blockpush.goals import GOALS, scene_goal
+    from vqbet_cli.evaluate.goals import CommandedGoal
+
+    first = np.arange(16, dtype=np.float32)
+    goal = CommandedGoal(seed=0, observations=None, command={"assignment": [0, 1]})
+    np.testing.assert_array_equal(
+        goal.goal_window(GOALS, first, 2), scene_goal(first, {"assignment": [0, 1]}, 2)
+    )
+    assert "observations" not in goal.as_json()

@@ -61,6 +61,10 @@ class GoalTask:
     # The metric that ranks goal-conditioned evaluations (None: the environment's own, when
     # that is already measured against the commanded goal).
     main_metric: str | None = None
+    # Where the goal depends on the episode's scene (BlockPush's targets move): (first
+    # observation (O,), command, window) -> the goal observations (window, O), built after
+    # the reset instead of taken from the episode the command came from.
+    scene_goal: Callable[[Any, Mapping[str, Any], int], Any] | None = None
 
 
 @dataclass(frozen=True)

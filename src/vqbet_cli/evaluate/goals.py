@@ -32,7 +32,9 @@ class CommandedGoal:
     """One evaluation episode's goal: what the policy is given and the environment told."""
 
     seed: int  # the evaluation episode's environment seed
-    observations: np.ndarray  # (g, O) float32, in environment units
+    # (g, O) float32 in environment units; None where the environment builds them from the
+    # episode's own scene at its reset (GoalTask.scene_goal: BlockPush).
+    observations: np.ndarray | None
     command: dict[str, Any]  # the environment's reset options for it (EnvSpec.goals)
     source: dict[str, Any] = field(default_factory=dict)  # {"data", "episode"} when drawn
 
@@ -40,9 +42,16 @@ class CommandedGoal:
         return {
             "seed": self.seed,
             "command": self.command,
-            "observations": self.observations.tolist(),
+            **({} if self.observations is None else {"observations": self.observations.tolist()}),
             **({"source": self.source} if self.source else {}),
         }
+
+    def goal_window(self, task: Any, first: Any, window: int) -> np.ndarray:
+        """The observations the policy is given, (window, O): this goal's own, or, where the
+        goal depends on the scene, built from the episode's first observation `first`."""
+        if self.observations is not None:
+            return self.observations
+        return np.asarray(task.scene_goal(first, self.command, window), dtype=np.float32)
 
 
 def goal_task(env: str) -> Any:
@@ -105,11 +114,13 @@ def draw_goals(
     for seed in seeds:
         pick = np.random.default_rng([GOAL_STREAM, int(seed)]).integers(len(candidates))
         episode = candidates[int(pick)]
-        obs = store.episode(episode, [obs_key])[obs_key]
+        observed = None
+        if task.scene_goal is None:  # else built from each evaluation episode's scene
+            observed = final_observations(store.episode(episode, [obs_key])[obs_key], window)
         goals.append(
             CommandedGoal(
                 seed=int(seed),
-                observations=final_observations(obs, window),
+                observations=observed,
                 command=commands[episode],
                 source={"data": str(data), "episode": episode},
             )
@@ -148,7 +159,7 @@ def read_goals(
     task = goal_task(env)
     by_seed = {}
     for entry in payload.get("goals", []):
-        goal = _goal_entry(path, entry, window, obs_dim)
+        goal = _goal_entry(path, entry, window, obs_dim, scene=task.scene_goal is not None)
         try:
             task.reset_options(goal.command)  # a command that does not fit is refused here
         except (KeyError, TypeError, ValueError):
@@ -166,9 +177,19 @@ def read_goals(
     return [by_seed[seed] for seed in seeds]
 
 
-def _goal_entry(path: Path, entry: Any, window: int, obs_dim: int) -> CommandedGoal:
+def _goal_entry(
+    path: Path, entry: Any, window: int, obs_dim: int, scene: bool = False
+) -> CommandedGoal:
+    """One goal of a file; `scene`: the environment builds the observations where the
+    entry gives none."""
     if not isinstance(entry, dict) or not isinstance(entry.get("command"), dict):
         raise UsageError(f"{path}: each goal needs a seed, a command and observations")
+    if scene and "observations" not in entry:
+        try:
+            seed = int(entry["seed"])
+        except (KeyError, TypeError, ValueError):
+            raise UsageError(f"{path}: each goal needs a seed and a command") from None
+        return CommandedGoal(seed, None, dict(entry["command"]), dict(entry.get("source") or {}))
     try:
         seed = int(entry["seed"])
         obs = np.asarray(entry["observations"], dtype=np.float32)

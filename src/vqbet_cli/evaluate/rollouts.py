@@ -173,7 +173,12 @@ def _run_batch(
                 episode.frames.append(frame)
         policy.reset(len(seeds), keys=seeds)
         if goals is not None:
-            policy.set_goals(np.stack([goal.observations for goal in goals]))
+            window = policy.goal_window
+            given = [
+                goal.goal_window(spec.goals, observations.row(obs, k), window)
+                for k, goal in enumerate(goals)
+            ]
+            policy.set_goals(np.stack(given))
         active = list(range(len(seeds)))  # rows of `episodes` still running, in policy order
         while active:
             start = time.perf_counter()
@@ -250,7 +255,7 @@ def measure_latency(
         obs, _ = env.reset(seed=seed, options=options)
         policy.reset(1)
         if goal is not None:
-            policy.set_goals(goal.observations[None])
+            policy.set_goals(goal.goal_window(task, obs, policy.goal_window)[None])
         return obs
 
     try:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from vqbet_cli.envs.blockpush import metrics, scene
+from vqbet_cli.envs.blockpush import goals, metrics, scene
 from vqbet_cli.envs.spec import EnvSpec, LegendLine, PlotScene
 
 
@@ -43,4 +43,5 @@ SPEC = EnvSpec(
     score="n_placed",
     headline=("p2", "p1", "mode_entropy_bits"),
     memory_mb=0.2,  # benchmarks/performance/env_memory.py: 0.2 MB per instance
+    goals=goals.GOALS,
 )

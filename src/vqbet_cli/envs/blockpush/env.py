@@ -275,11 +275,15 @@ class BlockPushEnv(gym.Env):
         self.targets = np.zeros((2, 3), dtype=np.float64)
         self.placements: list[list[int]] = []
         self._steps = 0
+        self._assignment: list[int] | None = None  # commanded targets of blocks 0, 1 (goals.py)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        from vqbet_cli.envs.blockpush.goals import assignment
+
+        self._assignment = assignment(options) if options and "assignment" in options else None
         state = start_state(options, OBS_DIM)
         if state is None:
             # A fresh generator per seed keeps a scene a function of its seed alone.
@@ -368,13 +372,20 @@ class BlockPushEnv(gym.Env):
         # Blocks in distinct targets: the better of the two one-to-one pairings.
         now = max(int(in_now[0][0]) + int(in_now[1][1]), int(in_now[0][1]) + int(in_now[1][0]))
         n_placed = len(self.placements)
-        return {
+        info = {
             "placements": [list(p) for p in self.placements],
             "n_placed": n_placed,
             "mode": placement_mode(self.placements),
             "is_success": n_placed == 2,
             "blocks_in_target_now": now,
         }
+        if self._assignment is not None:
+            from vqbet_cli.envs.blockpush.goals import commanded_placed
+
+            placed = commanded_placed(self._assignment, self.placements)
+            info["commanded_placed"] = placed
+            info["commanded_success"] = placed == 2
+        return info
 
     def get_state(self) -> np.ndarray:
         """The scene as 16 float64 numbers in the observation's order (OBS_FIELDS), with the

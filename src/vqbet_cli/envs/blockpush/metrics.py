@@ -22,12 +22,17 @@ def blockpush_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
         if n == 2 and 0 <= mode < N_MODES:
             counts[mode] += 1
     n = len(episodes)
-    return {
+    metrics = {
         "p1": proportion_interval(sum(p >= 1 for p in placed), n),
         "p2": proportion_interval(sum(p >= 2 for p in placed), n),
         "mode_counts": counts,
         "mode_entropy_bits": entropy_bits(counts),
     }
+    if episodes and all("commanded_success" in e.final_info for e in episodes):
+        # A commanded assignment (goals.py): both blocks in their commanded targets.
+        hits = sum(bool(e.final_info["commanded_success"]) for e in episodes)
+        metrics["goal_success_rate"] = proportion_interval(hits, n)
+    return metrics
 
 
 def blockpush_outcome(final_info: Mapping[str, Any]) -> str | None:
