@@ -297,6 +297,52 @@ class ObservationConfig:
 
 
 @dataclass
+class BESOConfig:
+    """BESO (Reuss et al. 2023), the goal-conditioned score-based diffusion policy: an action
+    chunk denoised over a continuous noise level sigma with Karras et al.'s (EDM)
+    preconditioning, sampled in a few deterministic steps, by a transformer that attends to
+    the goal and observation tokens. The method's name sets `guided`: c-beso conditions on
+    the goal; cfg-beso also learns the policy without it (the goal dropped from a share
+    `goal_dropout` of the training rows) and samples with classifier-free guidance,
+    D = D(no goal) + guidance * (D(goal) - D(no goal)): guidance 1 is the conditioned
+    model, 0 the unconditioned one."""
+
+    obs_window: int = 2
+    chunk: int = 8
+    hidden: int = 256  # width of the transformer
+    n_layer: int = 4
+    n_head: int = 4
+    dropout: float = 0.0
+    sigma_data: float = 0.5  # the actions' scale after normalisation (EDM's sigma_data)
+    sigma_min: float = 0.001
+    sigma_max: float = 80.0
+    rho: float = 7.0  # the sampling schedule's curvature (Karras et al.)
+    # Training noise levels: log sigma ~ N(sigma_mean, sigma_std) (EDM's P_mean, P_std).
+    sigma_mean: float = -1.2
+    sigma_std: float = 1.2
+    sampling_steps: int = 3  # BESO's few steps (Euler, deterministic)
+    guided: bool = False
+    goal_dropout: float = 0.1
+    guidance: float = 1.5
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+
+    def validate(self) -> None:
+        _positive(self, "obs_window", "chunk", "hidden", "n_layer", "n_head", "sampling_steps")
+        if self.hidden % self.n_head:
+            raise UsageError("BESOConfig.hidden must be a multiple of n_head")
+        _dropout(self)
+        _rate(self, "sigma_data", "sigma_min", "sigma_max", "rho", "sigma_std")
+        if self.sigma_min >= self.sigma_max:
+            raise UsageError("BESOConfig needs sigma_min < sigma_max")
+        if not 0.0 <= self.goal_dropout < 1.0:
+            raise UsageError("BESOConfig.goal_dropout must be in [0, 1)")
+        _non_negative(self, "guidance", "ema_power")
+        if not math.isfinite(self.sigma_mean):
+            raise UsageError("BESOConfig.sigma_mean must be a finite number")
+
+
+@dataclass
 class GoalConfig:
     """Goal conditioning (the paper's conditional formulation): the policy's model reads
     `window` goal observations as tokens before its observation window.
@@ -325,8 +371,8 @@ class RunConfig:
     """Everything a run was made with.
 
     `method` picks the policy (a name of `vqbet_cli.models.methods`); each method reads
-    its own section: VQ-BeT `policy` (and `tokenizer`), the baselines `bc`, `bet` and
-    `diffusion`. The diffusion section's values are checked by the method that reads it,
+    its own section: VQ-BeT `policy` (and `tokenizer`), the baselines `bc`, `bet`,
+    `diffusion` and `beso`. The diffusion section's values are checked by the method that reads it,
     once its name has set the backbone.
     """
 
@@ -338,6 +384,7 @@ class RunConfig:
     bc: BCConfig = field(default_factory=BCConfig)
     bet: BeTConfig = field(default_factory=BeTConfig)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    beso: BESOConfig = field(default_factory=BESOConfig)
     # Share of the data's episodes the run trains on (a random subset fixed by train.seed),
     # for data-efficiency studies (`vqbet ablate --data-fraction`).
     data_fraction: float = 1.0
@@ -362,7 +409,12 @@ class RunConfig:
                 "goal conditioning over camera observations is not available yet; "
                 "goals take state observations"
             )
-        get_method(self.method)  # an unknown name is refused, listing the known ones
+        method = get_method(self.method)  # an unknown name is refused, listing the known ones
+        if method.needs_goal and not self.goal.conditioned:
+            raise UsageError(
+                f"method {method.name} trains goal-conditioned only: set a goal window"
+                " (--goal-window G)"
+            )
 
 
 def _positive(cfg: object, *names: str) -> None:

@@ -345,9 +345,8 @@ def test_unknown_method_and_a_tokenizer_stage_without_tokenizer_are_usage_errors
     run = tmp_path / "r"
     result = cli("train", "--method", "gail", "--data", data, "--run", run, "--config", config)
     _one_line_error(result, 2)
-    assert "unknown method 'gail' (known: bc, bet, diffusion-c, diffusion-t, vqbet)" in (
-        result.stderr
-    )
+    known = "bc, bet, c-beso, cfg-beso, diffusion-c, diffusion-t, vqbet"
+    assert f"unknown method 'gail' (known: {known})" in result.stderr
     result = cli("train", "--method", "bc", "--stage", "vq", "--data", data, "--run", run)
     _one_line_error(result, 2)
     assert "method bc has no tokenizer" in result.stderr
@@ -357,7 +356,8 @@ def test_unknown_method_and_a_tokenizer_stage_without_tokenizer_are_usage_errors
 def test_the_help_names_every_method_of_the_registry(cli) -> None:
     from vqbet_cli.models.methods import method_names
 
-    text = " ".join(cli("train", "--help").stdout.split())
+    # The option table's borders go, so that a list wrapped over its lines reads as one.
+    text = " ".join(cli("train", "--help").stdout.replace("│", " ").split())
     baselines = [name for name in method_names() if name != "vqbet"]
     assert f"--method {'|'.join(baselines)} trains a baseline" in text
     assert ", ".join(method_names()) in text

@@ -18,6 +18,7 @@ from vqbet_cli.artifacts.runs import save_run_config
 from vqbet_cli.cli.runopts import build_config
 from vqbet_cli.config import (
     BCConfig,
+    BESOConfig,
     BeTConfig,
     DiffusionConfig,
     GoalConfig,
@@ -43,6 +44,8 @@ SMALL = {
     "diffusion-t": DiffusionConfig(
         obs_window=H, chunk=4, hidden=16, n_layer=1, n_head=2, train_steps=10, inference_steps=2
     ),
+    "c-beso": BESOConfig(obs_window=H, chunk=4, hidden=16, n_layer=1, n_head=2),
+    "cfg-beso": BESOConfig(obs_window=H, chunk=4, hidden=16, n_layer=1, n_head=2),
 }
 
 
@@ -59,7 +62,7 @@ def _vqbet_with_goal() -> VQBeT:
     return VQBeT(plain.cfg, OBS, plain.tokenizer, goal_window=G)
 
 
-@pytest.mark.parametrize("method", ["vqbet", "bc", "bet", "diffusion-c", "diffusion-t"])
+@pytest.mark.parametrize("method", ["vqbet", *SMALL])
 def test_every_method_reads_the_goal_before_its_window(method: str) -> None:
     model = _model(method)
     assert (model.goal_window, model.obs_window, model.tokens) == (G, H, G + H)
@@ -164,6 +167,7 @@ method: {method}
 goal: {{window: 2, source: future}}
 bc: {{obs_window: 3, chunk: 2, hidden: 16, layers: 2}}
 bet: {{obs_window: 3, chunk: 2, bins: 4, n_layer: 1, n_head: 2, n_embd: 16, head_hidden: 16}}
+beso: {{obs_window: 3, chunk: 2, hidden: 16, n_layer: 1, n_head: 2}}
 train: {{steps: 12, batch_size: 16, warmup_steps: 2, checkpoint_every: 6, log_every: 3}}
 """
 
@@ -187,7 +191,7 @@ def _goal_actions(source: Path | str, **kwargs: object) -> np.ndarray:
     return np.stack([policy.act_batch(rng.normal(256, 20, (3, 20))) for _ in range(5)])
 
 
-@pytest.mark.parametrize("method", ["bc", "bet"])
+@pytest.mark.parametrize("method", ["bc", "bet", "c-beso", "cfg-beso"])
 def test_a_goal_conditioned_run_saves_loads_and_resumes_identically(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, method: str
 ) -> None:

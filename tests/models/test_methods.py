@@ -10,9 +10,18 @@ from vqbet_cli.models.methods import METHODS, get_method, method_names
 
 
 def test_method_names_are_the_registry_in_its_order() -> None:
-    assert method_names() == ["vqbet", "bc", "bet", "diffusion-c", "diffusion-t"]
+    assert method_names() == [
+        "vqbet",
+        "bc",
+        "bet",
+        "diffusion-c",
+        "diffusion-t",
+        "c-beso",
+        "cfg-beso",
+    ]
     assert method_names() == list(METHODS)
-    with pytest.raises(UnknownNameError, match="known: bc, bet, diffusion-c, diffusion-t, vqbet"):
+    known = "known: bc, bet, c-beso, cfg-beso, diffusion-c, diffusion-t, vqbet"
+    with pytest.raises(UnknownNameError, match=known):
         get_method("gail")
 
 

@@ -174,14 +174,15 @@ def tokenizer_key(cfg: RunConfig) -> str:
 ALL_METHODS = "all"
 
 
-def parse_methods(text: str) -> list[str]:
+def parse_methods(text: str, conditioned: bool = True) -> list[str]:
     """The methods a comma-separated `--methods` names, in its order (`all`: every method
-    the registry knows); each name is checked against the registry."""
+    the registry knows, those that train goal-conditioned only where the base run is
+    `conditioned`); each name is checked against the registry."""
     from vqbet_cli.models.methods import get_method, method_names
 
     names = [name.strip() for name in text.split(",") if name.strip()]
     if names == [ALL_METHODS]:
-        return method_names()
+        return [name for name in method_names() if conditioned or not get_method(name).needs_goal]
     for name in names:
         get_method(name)  # unknown names are refused, listing the known ones
     if len(set(names)) < len(names):

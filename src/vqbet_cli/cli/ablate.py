@@ -130,7 +130,7 @@ def ablate(
                 f"--methods compares methods; --{given[0].replace('_', '-')} varies VQ-BeT"
                 " in an ablation of its own"
             )
-        variants = method_variants(base_cfg, parse_methods(methods))
+        variants = method_variants(base_cfg, parse_methods(methods, base_cfg.goal.conditioned))
         kind, title = COMPARISONS, "Methods compared with"
     else:
         variants = variants_from_options(base_cfg, **changes)

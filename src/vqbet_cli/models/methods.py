@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from vqbet_cli.config import (
     BCConfig,
+    BESOConfig,
     BeTConfig,
     DiffusionConfig,
     ObservationConfig,
@@ -66,6 +67,8 @@ class Method:
     fixed: Mapping[str, Any] = field(default_factory=dict, hash=False)
     # Raises NotAvailableError where the method's model cannot be built here.
     require: Callable[[], None] = _installed
+    # Trains only goal-conditioned (classifier-free guidance needs a goal to drop).
+    needs_goal: bool = False
 
     def from_run(self, cfg: RunConfig) -> Any:
         """The method's config as the run config gives it: its section, with the fields
@@ -179,12 +182,33 @@ def _diffusion_method(name: str, backbone: str) -> Method:
     return Method(name, "diffusion", False, DiffusionConfig, build, {"backbone": backbone}, require)
 
 
+def _build_beso(
+    cfg: BESOConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+    goal_window: int = 0,
+) -> nn.Module:
+    from vqbet_cli.models.baselines.beso import BESOPolicy
+
+    model = BESOPolicy(cfg, obs_dim, action_dim, goal_window)
+    if fit is not None:
+        fit_normalizers(model, fit)
+    return model
+
+
 METHODS: dict[str, Method] = {
     "vqbet": Method("vqbet", "policy", True, VQBeTConfig, _build_vqbet),
     "bc": Method("bc", "bc", False, BCConfig, _build_bc),
     "bet": Method("bet", "bet", False, BeTConfig, _build_bet),
     "diffusion-c": _diffusion_method("diffusion-c", "conv"),
     "diffusion-t": _diffusion_method("diffusion-t", "transformer"),
+    # BESO conditioned on the goal (C-BESO), and with classifier-free guidance (CFG-BESO).
+    "c-beso": Method("c-beso", "beso", False, BESOConfig, _build_beso, {"guided": False}),
+    "cfg-beso": Method(
+        "cfg-beso", "beso", False, BESOConfig, _build_beso, {"guided": True}, needs_goal=True
+    ),
 }
 
 

@@ -36,6 +36,14 @@ def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
     return F.pad(emb, (0, dim - 2 * half))
 
 
+def normals_from_uniforms(uniforms: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """Standard normals from uniforms in [0, 1) by the inverse normal CDF, in `like`'s dtype
+    and device: each row's noise from its own numbers."""
+    u = uniforms.to(like.device, like.dtype)
+    eps = torch.finfo(u.dtype).eps  # keeps ndtri finite
+    return torch.special.ndtri(u.clamp(eps, 1 - eps))
+
+
 class StepEncoder(nn.Module):
     """Diffusion step -> a learned vector (sinusoidal features, then an MLP)."""
 
@@ -231,9 +239,7 @@ class DiffusionPolicy(WindowChunkModel):
                     f"expected uniforms of shape ({batch}, {self.random_numbers}),"
                     f" got {tuple(uniforms.shape)}"
                 )
-            u = uniforms.to(like.device, like.dtype)
-            eps = torch.finfo(u.dtype).eps  # keeps ndtri finite
-            z = torch.special.ndtri(u.clamp(eps, 1 - eps))[:, : math.prod(shape[1:])]
+            z = normals_from_uniforms(uniforms, like)[:, : math.prod(shape[1:])]
             z = z.reshape(-1, *shape[1:])  # -1: a traced graph takes any batch
         return z.transpose(0, 1)
 
