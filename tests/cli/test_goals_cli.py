@@ -49,14 +49,14 @@ def test_commands_without_goals_refuse_a_goal_conditioned_policy(
     assert not (goal_run / "eval").exists() and not Path("rolled.zarr").exists()
 
 
-def test_eval_every_with_a_goal_is_refused_before_anything_is_written(
+def test_eval_every_with_goals_the_data_cannot_give_is_refused_before_anything_is_written(
     cli, in_tmp: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
     args = ["--data", tiny_data, "--run", "runs/g", "--config", tiny_config, "--device", "cpu"]
     result = cli("train", *args, "--goal-window", "2", "--eval-every", "10")
     assert result.code != 0
     (line,) = result.stderr.strip().splitlines()
-    assert "--eval-every" in line and "commanded goals" in line
+    assert "no key state to draw pusht goals from" in line  # the store has no PushT states
     assert not Path("runs/g/tokenizer").exists() and not Path("runs/g/policy").exists()
 
 
@@ -122,6 +122,19 @@ def test_eval_commands_random_goals_and_a_goals_file_repeats_them(
     for key in ("final_coverage", "max_coverage", "success_rate"):
         assert repeated[key] == metrics[key]
     assert repeated["goals"]["from"] == str(folder / "goals.json")
+
+
+def test_eval_every_commands_goals_and_keeps_the_best_by_their_score(
+    cli, pusht_goal_run: Path
+) -> None:
+    # The run's policy stage again, evaluated every 10 steps against commanded goals.
+    args = ["--run", pusht_goal_run, "--device", "cpu", "--eval-every", "10"]
+    result = cli("train", "--stage", "gpt", *args, "--eval-episodes", "2", "--force")
+    assert result.code == 0, result.stderr
+    records = [json.loads(line) for line in (pusht_goal_run / "policy" / "evals.jsonl").open()]
+    assert [r["step"] for r in records] == [10, 20]
+    assert all(r["metric"] == "final_coverage" for r in records)  # against the commanded goals
+    assert (pusht_goal_run / "policy" / "best").is_dir()
 
 
 def test_goals_for_a_policy_that_takes_none_are_refused(cli, in_tmp: Path, tiny_data, tiny_config):

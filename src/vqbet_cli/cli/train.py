@@ -193,10 +193,7 @@ def run_stages(
     cfg = dataclasses.replace(cfg, **{chosen.section: chosen.config(cfg)})
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
-        from vqbet_cli.train.stages import check_periodic_evaluation
-
-        check_periodic_evaluation(cfg)  # refused before the tokenizer trains
-        _check_eval_env(cfg.data, cfg.observation.has_cameras)
+        _check_eval_env(cfg)  # refused before the tokenizer trains
     if stage in ("gpt", "all"):
         from vqbet_cli.device import resolve_device
         from vqbet_cli.train.precision import check_precision
@@ -270,14 +267,21 @@ def _requested_method(method: str | None, config: Path | None, run: Path | None)
     return "vqbet"
 
 
-def _check_eval_env(data: str, cameras: bool) -> None:
+def _check_eval_env(cfg: Any) -> None:
     # Refused before any stage trains, not when the first evaluation comes.
     from vqbet_cli.data.store import EpisodeStore
     from vqbet_cli.envs.registry import camera_env
-    from vqbet_cli.train.evaluation import evaluation_env
+    from vqbet_cli.train.stages import check_periodic_evaluation
 
-    env = EpisodeStore.open(data).env
-    evaluation_env(camera_env(env) if cameras else env)
+    env = EpisodeStore.open(cfg.data).env
+    env = camera_env(env) if cfg.observation.has_cameras else env
+    check_periodic_evaluation(cfg, env)
+    if cfg.goal.conditioned:  # the data gives the goals: refused now if it cannot
+        import numpy as np
+
+        from vqbet_cli.train.stages import periodic_goals
+
+        periodic_goals(cfg, env, np.zeros(0, dtype=np.int64))
 
 
 def _print_tokenizer(metrics: dict[str, Any]) -> None:

@@ -14,11 +14,11 @@ import json
 import random
 import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -32,6 +32,9 @@ from vqbet_cli.evaluate.run import EvalOptions, evaluate_policy
 from vqbet_cli.models.policy import Policy, SamplingConfig
 from vqbet_cli.models.vqbet import VQBeT
 from vqbet_cli.stats import metric_mean
+
+if TYPE_CHECKING:
+    from vqbet_cli.evaluate.goals import CommandedGoal
 
 EVALS_FILE = "evals.jsonl"
 
@@ -146,13 +149,20 @@ class PeriodicEvaluation:
         sampling: SamplingConfig,
         device: str,
         save_best: SaveBest,
+        goals: Sequence[CommandedGoal] | None = None,
     ) -> None:
         from vqbet_cli.artifacts.runs import POLICY
         from vqbet_cli.envs.registry import get_spec
+        from vqbet_cli.evaluate.sweep import goal_metric
 
         self.run, self.model, self.train = Path(run), model, train
         self.env = evaluation_env(env) if train.eval_every > 0 else env
-        self.metric = get_spec(self.env).main_metric if train.eval_every > 0 else None
+        # A goal-conditioned run's evaluations command these goals, ranked by their score.
+        self.goals = tuple(goals) if goals is not None else None
+        self.metric = None
+        if train.eval_every > 0:
+            spec = get_spec(self.env)
+            self.metric = goal_metric(self.env) if self.goals else spec.main_metric
         self.sampling, self.device, self.save_best = sampling, device, save_best
         self.folder = self.run / POLICY
         self.path = self.folder / EVALS_FILE
@@ -188,7 +198,7 @@ class PeriodicEvaluation:
         assert self.env is not None and self.metric is not None
         seeds = eval_seeds(self.train)
         # Nothing is written, read or timed beyond the rollouts: the summary alone counts.
-        options = EvalOptions(len(seeds), seeds[0])
+        options = EvalOptions(len(seeds), seeds[0], goals=self.goals)
         began = time.perf_counter()
         with training_state_kept(self.model):
             info = {"env": self.env, "checkpoint": step, "path": f"{self.run}@step{step}"}

@@ -10,7 +10,7 @@ tokenizer hash.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -40,13 +40,16 @@ from vqbet_cli.data.demonstrations import (
 )
 from vqbet_cli.data.goals import GoalSampler
 from vqbet_cli.device import resolve_device
-from vqbet_cli.errors import DataError, NotAvailableError
+from vqbet_cli.errors import DataError
 from vqbet_cli.models.methods import FitData, Method, build_model, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
 from vqbet_cli.train.average import WeightAverage
 from vqbet_cli.train.loop import LoopResult, train_loop
 from vqbet_cli.train.precision import autocast, check_precision
 from vqbet_cli.train.targets import fixed_target_tables
+
+if TYPE_CHECKING:
+    from vqbet_cli.evaluate.goals import CommandedGoal
 
 
 @torch.no_grad()
@@ -214,11 +217,10 @@ def train_policy(
             f"tokenizer was trained on {tok.action_dim}"
         )
     from vqbet_cli.artifacts.loader import default_sampling
-    from vqbet_cli.train.evaluation import PeriodicEvaluation, evaluation_env
+    from vqbet_cli.train.evaluation import PeriodicEvaluation
 
     if tcfg.eval_every:
-        check_periodic_evaluation(cfg)
-        evaluation_env(demos.env)  # refused now rather than at the first evaluation
+        check_periodic_evaluation(cfg, demos.env)  # refused now, not at the first evaluation
     pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
     train_eps, hold_eps = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
     if (warning := _config_warning(demos, train_eps, mcfg)) is not None:
@@ -282,6 +284,7 @@ def train_policy(
         sampling=default_sampling(Path(run)),
         device=str(dev),
         save_best=save_best,
+        goals=periodic_goals(cfg, demos.env, hold_eps),
     )
     result = train_loop(
         model=model,
@@ -331,13 +334,33 @@ def train_policy(
     return metrics
 
 
-def check_periodic_evaluation(cfg: RunConfig) -> None:
-    """Refuse evaluations during training (`eval_every`) that cannot run for `cfg`."""
-    if cfg.train.eval_every and cfg.goal.conditioned:
-        raise NotAvailableError(
-            "evaluating goal-conditioned policies during training (--eval-every) is not"
-            " available yet: it needs commanded goals"
-        )
+def check_periodic_evaluation(cfg: RunConfig, env: str | None) -> None:
+    """Refuse evaluations during training (`eval_every`) that cannot run for `cfg` in the
+    data's environment `env`: none named, or goals it cannot be commanded."""
+    from vqbet_cli.train.evaluation import evaluation_env
+
+    if not cfg.train.eval_every:
+        return
+    where = evaluation_env(env)
+    if cfg.goal.conditioned:
+        from vqbet_cli.evaluate.goals import goal_task
+
+        goal_task(where)
+
+
+def periodic_goals(
+    cfg: RunConfig, env: str | None, held_out: np.ndarray
+) -> list[CommandedGoal] | None:
+    """The goals every evaluation during a goal-conditioned training commands: one per
+    evaluation seed, drawn from the run's held-out episodes (all episodes without any)."""
+    if not (cfg.train.eval_every and cfg.goal.conditioned):
+        return None
+    from vqbet_cli.evaluate.goals import draw_goals
+    from vqbet_cli.train.evaluation import eval_seeds, evaluation_env
+
+    episodes = held_out.tolist() or None
+    seeds = eval_seeds(cfg.train)
+    return draw_goals(cfg.data, evaluation_env(env), cfg.goal.window, seeds, episodes)
 
 
 def window_observations(
