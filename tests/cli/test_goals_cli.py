@@ -175,3 +175,29 @@ def test_blockpush_goals_are_built_from_each_episodes_scene(
     again = cli("eval", *run, "--goals", folder / "goals.json")
     assert again.code == 0, again.stderr
     assert json.loads(again.stdout)["goal_success_rate"] == metrics["goal_success_rate"]
+
+
+def test_ablate_compares_conditional_methods_on_the_same_goals(
+    cli, in_tmp: Path, tiny_config: Path
+) -> None:
+    import yaml
+
+    from vqbet_cli.collect.episodes import collect_episodes
+
+    collect_episodes("blockpush", in_tmp / "b.zarr", 4, seed=0)
+    config = yaml.safe_load(tiny_config.read_text())
+    config["tokenizer"]["chunk"] = 1
+    config["train"].update(steps=12, checkpoint_every=6, log_every=6)
+    config["beso"] = {"obs_window": 3, "chunk": 2, "hidden": 16, "n_layer": 1, "n_head": 2}
+    Path("bp.yaml").write_text(yaml.safe_dump(config))
+    args = ["--data", "b.zarr", "--run", "runs/bp", "--config", "bp.yaml", "--device", "cpu"]
+    assert cli("train", *args, "--goal-window", "2").code == 0
+    study = ["--run", "runs/bp", "--methods", "bc,cfg-beso", "--seeds", "1", "--episodes", "2"]
+    result = cli("ablate", *study, "--device", "cpu", "--json")
+    assert result.code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert list(summary["variants"]) == ["base", "bc", "cfg-beso"]
+    assert "rank_by_goal_success_rate" in summary  # ranked by the goal score
+    (folder,) = Path("runs/bp/comparisons").iterdir()
+    arms = json.loads((folder / "results.json").read_text())["arms"]
+    assert all("goal_success_rate" in arm["summary"] for arm in arms)

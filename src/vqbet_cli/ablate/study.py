@@ -291,8 +291,21 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
         sampling, **{k: v for k, v in variant.sampling.items() if v is not None}
     )
     policy = load_policy(source, device=study.device, sampling=sampling)
-    summary = evaluate_policy(policy, env, EvalOptions(study.episodes, study.eval_seed)).summary
-    headline = {m: metric_mean(summary.get(m)) for m in get_spec(env).headline}
+    options = EvalOptions(study.episodes, study.eval_seed)
+    names = get_spec(env).headline
+    if policy.goal_window:
+        # Goal-conditioned arms: every arm commanded the same goals, drawn from the base
+        # run's held-out episodes, and ranked by the goal score first.
+        from vqbet_cli.evaluate.goals import held_out_goals
+        from vqbet_cli.evaluate.sweep import goal_metric
+
+        seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
+        goals, where = held_out_goals(study.base, env, policy.goal_window, seeds)
+        options = dataclasses.replace(options, goals=tuple(goals), goals_from=where)
+        metric = goal_metric(env)
+        names = (metric, *[name for name in names if name != metric])
+    summary = evaluate_policy(policy, env, options).summary
+    headline = {m: metric_mean(summary.get(m)) for m in names}
     training = {}
     metrics_path = source / "policy" / "metrics.json"
     if metrics_path.exists():

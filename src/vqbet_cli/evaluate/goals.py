@@ -219,19 +219,27 @@ def commanded_goals(
     if goals != "random":
         return read_goals(Path(goals), env, policy.goal_window, policy.obs_dim, seeds), goals
     root = Path(str(policy.info.get("path", "")).split("@")[0])
-    episodes = None
     if data is None:
-        data = _training_data(policy, root)
-        episodes = _held_out(root, data)
-    drawn = draw_goals(data, env, policy.goal_window, seeds, episodes)
+        return held_out_goals(root, env, policy.goal_window, seeds, policy.info.get("data"))
+    drawn = draw_goals(data, env, policy.goal_window, seeds)
+    return drawn, f"random: final observations of its episodes of {data}"
+
+
+def held_out_goals(
+    root: Path, env: str, window: int, seeds: Sequence[int], recorded: str | None = None
+) -> tuple[list[CommandedGoal], str]:
+    """Goals drawn from the episodes a run (or policy folder) `root` held out of its
+    training data (all its episodes where it held none out), and a line saying so."""
+    data = _training_data(root, recorded)
+    episodes = _held_out(root, data)
+    drawn = draw_goals(data, env, window, seeds, episodes)
     kind = f"{len(episodes)} held-out episodes" if episodes is not None else "its episodes"
     return drawn, f"random: final observations of {kind} of {data}"
 
 
-def _training_data(policy: Any, root: Path) -> Path:
+def _training_data(root: Path, recorded: str | None) -> Path:
     from vqbet_cli.artifacts.runs import load_run_config, locate_data
 
-    recorded = policy.info.get("data")
     if recorded is None and (root / "config.yaml").exists():
         recorded = load_run_config(root).data
     located = locate_data(recorded, root) if recorded else None
