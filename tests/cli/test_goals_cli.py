@@ -118,6 +118,10 @@ def test_eval_commands_random_goals_and_a_goals_file_repeats_them(
     # The same goals from the file: the same episodes, step for step.
     again = cli("eval", *args, "--goals", folder / "goals.json")
     assert again.code == 0, again.stderr
+    # The training data named with --goal-data (a zoo model's way) still gives held-out goals.
+    named = cli("eval", *args, "--goals", "random", "--goal-data", "p.zarr")
+    assert named.code == 0, named.stderr
+    assert json.loads(named.stdout)["goals"] == metrics["goals"]
     repeated = json.loads(again.stdout)
     for key in ("final_coverage", "max_coverage", "success_rate"):
         assert repeated[key] == metrics[key]

@@ -212,17 +212,27 @@ def commanded_goals(
     goals: str, policy: Any, env: str, seeds: Sequence[int], data: Path | None = None
 ) -> tuple[list[CommandedGoal], str]:
     """`vqbet eval --goals`: "random" draws one goal per seed from `data` (default: the
-    policy's training data, its held-out episodes), anything else is a goals file. Returns
-    the goals and a line saying where they came from."""
+    policy's training data; of that data, its held-out episodes), anything else is a goals
+    file. Returns the goals and a line saying where they came from."""
     if not policy.goal_window:
         raise UsageError("the policy is not goal-conditioned: it takes no goals")
     if goals != "random":
         return read_goals(Path(goals), env, policy.goal_window, policy.obs_dim, seeds), goals
     root = Path(str(policy.info.get("path", "")).split("@")[0])
-    if data is None:
-        return held_out_goals(root, env, policy.goal_window, seeds, policy.info.get("data"))
-    drawn = draw_goals(data, env, policy.goal_window, seeds)
-    return drawn, f"random: final observations of its episodes of {data}"
+    recorded = policy.info.get("data")
+    if data is not None and _is_training_data(data, policy.info):
+        recorded = str(data)  # the training data found elsewhere: its held-out episodes
+    elif data is not None:
+        drawn = draw_goals(data, env, policy.goal_window, seeds)
+        return drawn, f"random: final observations of its episodes of {data}"
+    return held_out_goals(root, env, policy.goal_window, seeds, recorded)
+
+
+def _is_training_data(data: Path, info: dict[str, Any]) -> bool:
+    from vqbet_cli.data.store import EpisodeStore
+
+    fingerprint = info.get("data_fingerprint")
+    return bool(fingerprint) and EpisodeStore.open(data).fingerprint() == fingerprint
 
 
 def held_out_goals(
@@ -240,6 +250,8 @@ def held_out_goals(
 def _training_data(root: Path, recorded: str | None) -> Path:
     from vqbet_cli.artifacts.runs import load_run_config, locate_data
 
+    if recorded is not None and Path(recorded).exists():
+        return Path(recorded)
     if recorded is None and (root / "config.yaml").exists():
         recorded = load_run_config(root).data
     located = locate_data(recorded, root) if recorded else None
