@@ -34,7 +34,7 @@ def test_train_goal_window_records_the_goal_spec(goal_run: Path) -> None:
     "command, says",
     [
         (["eval", "--episodes", "1", "--no-plots"], "command its goals (vqbet eval --goals"),
-        (["rollout", "--episodes", "1", "--out", "rolled.zarr"], "not available yet"),
+        (["rollout", "--episodes", "1", "--out", "rolled.zarr"], "command its goals"),
         (["deploy", "--robot", "sim:pusht", "--episodes", "1"], "not available yet"),
     ],
 )
@@ -122,6 +122,23 @@ def test_eval_commands_random_goals_and_a_goals_file_repeats_them(
     named = cli("eval", *args, "--goals", "random", "--goal-data", "p.zarr")
     assert named.code == 0, named.stderr
     assert json.loads(named.stdout)["goals"] == metrics["goals"]
+    # vqbet rollout commands the same goals: the same episodes, stored.
+    rolled = cli(
+        "rollout",
+        "--run",
+        pusht_goal_run,
+        "--episodes",
+        "3",
+        "--out",
+        "r.zarr",
+        "--goals",
+        folder / "goals.json",
+    )
+    assert rolled.code == 0, rolled.stderr
+    from vqbet_cli.data.store import EpisodeStore
+
+    steps = [e["steps"] for e in json.loads((folder / "metrics.json").read_text())["per_episode"]]
+    assert EpisodeStore.open("r.zarr").lengths.tolist() == steps
     repeated = json.loads(again.stdout)
     for key in ("final_coverage", "max_coverage", "success_rate"):
         assert repeated[key] == metrics[key]

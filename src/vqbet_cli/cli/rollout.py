@@ -56,6 +56,14 @@ def rollout(
         help="Also write the episodes as a video (.mp4 or .gif) with step, score and codes.",
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
+    goals: str = typer.Option(
+        None,
+        "--goals",
+        help="A goal-conditioned policy's commanded goals: random or a goals file (as eval).",
+    ),
+    goal_data: Path = typer.Option(
+        None, "--goal-data", help="The store --goals random draws from (default: training data)."
+    ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
@@ -78,11 +86,17 @@ def rollout(
         if size < 16:
             raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
+    if goal_data is not None and goals != "random":
+        raise UsageError("--goal-data takes --goals random")
     loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype)
-    from vqbet_cli.models.policy import refuse_goal_conditioned
-
-    refuse_goal_conditioned(loaded, "rolling out")  # vqbet eval --goals commands goals
     seeds = list(range(seed, seed + episodes))
+    commanded = None
+    if goals is not None:
+        from vqbet_cli.console import err
+        from vqbet_cli.evaluate.goals import commanded_goals
+
+        commanded, where = commanded_goals(goals, loaded, env, seeds, goal_data)
+        err.print(f"goals: {where}", highlight=False)
     with progress_bar("rolling out", total=episodes) as bar:
         results = run_episodes(
             loaded,
@@ -91,6 +105,7 @@ def rollout(
             record=True,
             render_size=size if video is not None else None,
             progress=lambda done, total: bar.update(done, total),
+            goals=commanded,
         )
     if dest is not None:
         _write_store(dest, force, env, loaded.info.get("path"), results)
