@@ -35,7 +35,8 @@ def test_train_goal_window_records_the_goal_spec(goal_run: Path) -> None:
     [
         (["eval", "--episodes", "1", "--no-plots"], "command its goals (vqbet eval --goals"),
         (["rollout", "--episodes", "1", "--out", "rolled.zarr"], "command its goals"),
-        (["deploy", "--robot", "sim:pusht", "--episodes", "1"], "not available yet"),
+        (["deploy", "--robot", "sim:pusht", "--episodes", "1"], "command its goals"),
+        (["deploy", "--robot", "stretch", "--episodes", "1"], "not available yet"),
     ],
 )
 def test_commands_without_goals_refuse_a_goal_conditioned_policy(
@@ -156,6 +157,29 @@ def test_eval_every_commands_goals_and_keeps_the_best_by_their_score(
     assert [r["step"] for r in records] == [10, 20]
     assert all(r["metric"] == "final_coverage" for r in records)  # against the commanded goals
     assert (pusht_goal_run / "policy" / "best").is_dir()
+
+
+def test_deploy_on_the_simulated_robot_commands_the_goals_eval_commands(
+    cli, pusht_goal_run: Path
+) -> None:
+    """The same goals and seeds: deploying in simulation takes eval's actions, so it ends
+    with eval's coverage of each commanded goal."""
+    evaluated = cli(
+        "eval", "--run", pusht_goal_run, "--episodes", "2", "--goals", "random", "--no-plots"
+    )
+    assert evaluated.code == 0, evaluated.stderr
+    from vqbet_cli.cli.runopts import resolve_run
+
+    (folder,) = (resolve_run(pusht_goal_run) / "eval").iterdir()
+    goals = folder / "goals.json"
+    metrics = json.loads((folder / "metrics.json").read_text())
+    args = ["--robot", "sim:pusht", "--policy", pusht_goal_run, "--episodes", "2", "--json"]
+    deployed = cli("deploy", *args, "--goals", goals, "--hz", "200", "--watchdog", "5")
+    assert deployed.code == 0, deployed.stderr
+    report = json.loads(deployed.stdout)
+    evaluated_coverage = [e["coverage"] for e in metrics["per_episode"]]
+    deployed_coverage = [e["coverage"] for e in report["per_episode"]]
+    assert deployed_coverage == pytest.approx(evaluated_coverage)
 
 
 def test_goals_for_a_policy_that_takes_none_are_refused(cli, in_tmp: Path, tiny_data, tiny_config):

@@ -34,7 +34,7 @@ class FakeRobot(Robot):
     def _disconnect(self) -> None:
         self.events.append("disconnect")
 
-    def begin_episode(self, seed: int) -> None:
+    def begin_episode(self, seed: int, goal: object = None) -> None:
         super().begin_episode(seed)
         self._steps = 0
 

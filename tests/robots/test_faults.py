@@ -34,9 +34,9 @@ class LoggedSim(SimRobot):
         self.sent: list[tuple[int, np.ndarray]] = []  # (episode seed, command)
         self.seed = -1
 
-    def begin_episode(self, seed: int) -> None:
+    def begin_episode(self, seed: int, goal: object = None) -> None:
         self.seed = seed
-        super().begin_episode(seed)
+        super().begin_episode(seed, goal)
 
     def _read(self):
         self.events.append(f"read {self.faults.readings}")

@@ -65,6 +65,15 @@ def deploy(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
+    goals: str = typer.Option(
+        None,
+        "--goals",
+        help="A goal-conditioned policy's commanded goals, one per episode: random or a goals"
+        " file (as vqbet eval; simulated robots).",
+    ),
+    goal_data: Path = typer.Option(
+        None, "--goal-data", help="The store --goals random draws from (default: training data)."
+    ),
     dry_run: bool = typer.Option(False, "--dry-run", help="Compute and log actions, send none."),
     yes: bool = typer.Option(False, "--yes", help="Skip the confirmation prompt."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -102,9 +111,7 @@ def deploy(
     loaded = load_policy(
         root, device=device, sampling=default_sampling(root, **overrides), dtype=dtype
     )
-    from vqbet_cli.models.policy import refuse_goal_conditioned
-
-    refuse_goal_conditioned(loaded, "deploying")  # before a robot is touched
+    commanded = _commanded_goals(loaded, robot, goals, goal_data, seed, episodes)
     bot = make_robot(robot, robot_config)
     recording = None if record is None else _recording(record, bot, cfg, force, policy, dtype)
     try:
@@ -114,7 +121,12 @@ def deploy(
                 _confirm(robot, policy, hz)
             with progress_bar("deploying", episodes) as bar:
                 summary = run_deployment(
-                    bot, loaded, cfg, recording, progress=lambda done, _: bar.update(done)
+                    bot,
+                    loaded,
+                    cfg,
+                    recording,
+                    progress=lambda done, _: bar.update(done),
+                    goals=commanded,
                 )
     except BaseException:
         if recording is not None and not recording.closed:
@@ -129,6 +141,35 @@ def deploy(
         from vqbet_cli.errors import RobotError
 
         raise RobotError(f"the robot was stopped for safety: {summary.stopped_by}")
+
+
+def _commanded_goals(
+    policy: Any, robot: str, goals: str | None, data: Path | None, seed: int, episodes: int
+) -> Any:
+    """A goal-conditioned policy's goals, one per episode, or one clear refusal before a
+    robot is touched (commanded goals need a simulated robot, whose scene they set)."""
+    from vqbet_cli.errors import UsageError
+    from vqbet_cli.evaluate.rollouts import check_goals
+    from vqbet_cli.models.policy import refuse_goal_conditioned
+    from vqbet_cli.robots.drivers import SIM_PREFIX, is_simulated
+
+    if data is not None and goals != "random":
+        raise UsageError("--goal-data takes --goals random")
+    if not is_simulated(robot):
+        refuse_goal_conditioned(policy, f"deploying on {robot}")
+        if goals is not None:
+            raise UsageError(f"--goals commands a simulated robot's scene; {robot} takes none")
+        return None
+    env = robot[len(SIM_PREFIX) :]
+    seeds = list(range(seed, seed + episodes))
+    chosen = None
+    if goals is not None:
+        from vqbet_cli.evaluate.goals import commanded_goals
+
+        chosen, where = commanded_goals(goals, policy, env, seeds, data)
+        err.print(f"goals: {where}", highlight=False)
+    check_goals(policy, env, seeds, chosen)
+    return chosen
 
 
 def _recording(record: Path, bot: Any, cfg: Any, force: bool, policy: str, dtype: str) -> Any:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -165,8 +165,10 @@ class Robot(ABC):
         return action, []
 
     # ----- episodes (simulated robots reset; hardware just carries on) ----------------
-    def begin_episode(self, seed: int) -> None:
-        """Start an episode; `seed` names it (simulated robots reset their scene with it)."""
+    def begin_episode(self, seed: int, goal: Mapping[str, Any] | None = None) -> None:
+        """Start an episode; `seed` names it (simulated robots reset their scene with it);
+        `goal`: a commanded goal's command (simulated robots reset their scene for it; a
+        real robot's goal is only what its policy is given)."""
         self.limiter.reset()
 
     def episode_done(self) -> bool:

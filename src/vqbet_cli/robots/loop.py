@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import time
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from vqbet_cli.errors import UsageError
 from vqbet_cli.robots.interface import STATE_KEY, Robot, policy_input
 from vqbet_cli.robots.recording import STOP_REASONS, Recording, RecordingError, StepLog
 from vqbet_cli.robots.watchdog import Watchdog
+
+if TYPE_CHECKING:
+    from vqbet_cli.evaluate.goals import CommandedGoal
 
 MISS_POLICIES = ("hold", "skip", "stop")
 WARM_UP_CALLS = 3
@@ -223,13 +226,15 @@ def run_deployment(
     progress: Progress | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    goals: Sequence[CommandedGoal] | None = None,
 ) -> DeploySummary:
     """Run `cfg.episodes` episodes of `policy` on the connected `robot`.
 
     Raises DeployInterrupted on Ctrl-C, with the robot stopped and the recording closed.
     A safety stop (watchdog, deadline misses, stale or non-finite readings) ends the run
     early; `summary.stopped_by` says which. A recording that can no longer be written
-    raises RecordingError once the robot is stopped and the recording closed."""
+    raises RecordingError once the robot is stopped and the recording closed. A
+    goal-conditioned policy takes `goals`, one per episode (evaluate/goals.py)."""
     cfg.validate()
     summary = DeploySummary(robot=robot.spec.name, hz=cfg.hz, dry_run=cfg.dry_run)
     _warm_up(policy, robot)
@@ -253,8 +258,18 @@ def run_deployment(
                 episode = EpisodeLog(seed=cfg.seed + index)
                 summary.episodes.append(episode)
                 try:
+                    goal = goals[index] if goals is not None else None
                     _run_episode(
-                        robot, policy, cfg, episode, summary, watchdog, clock, sleep, recording
+                        robot,
+                        policy,
+                        cfg,
+                        episode,
+                        summary,
+                        watchdog,
+                        clock,
+                        sleep,
+                        recording,
+                        goal,
                     )
                 finally:
                     episode.info = robot.episode_info()
@@ -303,8 +318,22 @@ def _warm_up(policy: Any, robot: Robot) -> None:
             name: np.zeros(shape, dtype=np.uint8 if len(shape) == 3 else np.float32)
             for name, shape in spec.observation.items()
         }
+    if getattr(policy, "goal_window", 0):
+        policy.set_goals(np.zeros((1, policy.obs_dim), dtype=np.float32))
     for _ in range(WARM_UP_CALLS):
         policy.act(blank)
+
+
+def _command_goal(robot: Robot, policy: Any, goal: CommandedGoal) -> None:
+    """Give the policy its goal: the goal's observations, or, where the goal depends on the
+    scene (BlockPush), those built from the episode's first reading."""
+    from vqbet_cli.envs.registry import get_spec
+
+    task = get_spec(robot.spec.env).goals if robot.spec.env else None
+    first = None
+    if goal.observations is None:
+        first = policy_input(robot.get_observation(), policy)
+    policy.set_goals(goal.goal_window(task, first, policy.goal_window)[None])
 
 
 def _run_episode(
@@ -317,10 +346,13 @@ def _run_episode(
     clock: Callable[[], float],
     sleep: Callable[[float], None],
     recording: Recording | None = None,
+    goal: CommandedGoal | None = None,
 ) -> None:
-    robot.begin_episode(episode.seed)
+    robot.begin_episode(episode.seed, None if goal is None else goal.command)
     # Each episode samples from its own stream, keyed by its seed as in `vqbet eval`.
     policy.reset(1, keys=[episode.seed])
+    if goal is not None:
+        _command_goal(robot, policy, goal)
     watchdog.arm()
     start = next_tick = clock()
     previous_tick: float | None = None

@@ -16,6 +16,7 @@ injected, each from the episode's own random stream so a rehearsal is reproducib
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -100,10 +101,12 @@ class SimRobot(Robot):
     def _disconnect(self) -> None:
         self.env.close()
 
-    def begin_episode(self, seed: int) -> None:
-        super().begin_episode(seed)
+    def begin_episode(self, seed: int, goal: Mapping[str, Any] | None = None) -> None:
+        super().begin_episode(seed, goal)
         self._rng = np.random.default_rng([seed, 7])
-        obs, info = self.env.reset(seed=seed)
+        task = get_spec(self.env_name).goals
+        options = task.reset_options(goal) if goal is not None and task is not None else None
+        obs, info = self.env.reset(seed=seed, options=options)
         self._readings: deque[Any] = deque([_copied(obs)], maxlen=self.delay + 1)
         self._camera_readings: deque[Any] = deque(
             [_copied(obs)], maxlen=self.delay + self.camera_delay + 1

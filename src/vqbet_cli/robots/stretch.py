@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -183,8 +184,8 @@ class StretchRobot(Robot):
             values[self.camera_name] = self._camera.read()
         return Observation(values, now())
 
-    def begin_episode(self, seed: int) -> None:
-        super().begin_episode(seed)
+    def begin_episode(self, seed: int, goal: Mapping[str, Any] | None = None) -> None:
+        super().begin_episode(seed, goal)
         joints = self.joints()
         self._base_start = np.array([joints["base_x"], joints["base_y"]])
 
