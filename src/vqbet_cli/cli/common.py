@@ -44,3 +44,16 @@ DTYPE_HELP = (
     " (faster; batched and one-at-a-time actions then differ in their last bits)."
 )
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
+GOALS_HELP = (
+    "A goal-conditioned policy's commanded goals, one per episode seed: 'random' (from the"
+    " training data's held-out episodes) or a goals file (docs/goals.md)."
+)
+GOAL_DATA_HELP = "The store --goals random draws from (default: the training data)."
+
+
+def check_goal_options(goals: str | None, goal_data: Any) -> None:
+    """--goal-data belongs to --goals random."""
+    from vqbet_cli.errors import UsageError
+
+    if goal_data is not None and goals != "random":
+        raise UsageError("--goal-data takes --goals random")

@@ -7,7 +7,17 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json, progress_bar
+from vqbet_cli.cli.common import (
+    DEFAULT_DTYPE,
+    DTYPE_HELP,
+    GOAL_DATA_HELP,
+    GOALS_HELP,
+    check_goal_options,
+    err,
+    out,
+    print_json,
+    progress_bar,
+)
 from vqbet_cli.cli.threads import use_threads
 
 HELP = """Run a policy closed loop on a robot: Hello Robot Stretch, or sim:<env> (any registered
@@ -65,15 +75,8 @@ def deploy(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
-    goals: str = typer.Option(
-        None,
-        "--goals",
-        help="A goal-conditioned policy's commanded goals, one per episode: random or a goals"
-        " file (as vqbet eval; simulated robots).",
-    ),
-    goal_data: Path = typer.Option(
-        None, "--goal-data", help="The store --goals random draws from (default: training data)."
-    ),
+    goals: str = typer.Option(None, "--goals", help=f"{GOALS_HELP} Simulated robots."),
+    goal_data: Path = typer.Option(None, "--goal-data", help=GOAL_DATA_HELP),
     dry_run: bool = typer.Option(False, "--dry-run", help="Compute and log actions, send none."),
     yes: bool = typer.Option(False, "--yes", help="Skip the confirmation prompt."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -153,8 +156,7 @@ def _commanded_goals(
     from vqbet_cli.models.policy import refuse_goal_conditioned
     from vqbet_cli.robots.drivers import SIM_PREFIX, is_simulated
 
-    if data is not None and goals != "random":
-        raise UsageError("--goal-data takes --goals random")
+    check_goal_options(goals, data)
     if not is_simulated(robot):
         refuse_goal_conditioned(policy, f"deploying on {robot}")
         if goals is not None:

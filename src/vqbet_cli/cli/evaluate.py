@@ -11,7 +11,10 @@ import typer
 from vqbet_cli.cli.common import (
     DEFAULT_DTYPE,
     DTYPE_HELP,
+    GOAL_DATA_HELP,
+    GOALS_HELP,
     MASK_HELP,
+    check_goal_options,
     err,
     out,
     print_json,
@@ -152,17 +155,8 @@ def evaluate(
             " 'all': every kept checkpoint on the same seeds, ranked."
         ),
     ),
-    goals: str = typer.Option(
-        None,
-        "--goals",
-        help=(
-            "A goal-conditioned policy's commanded goals: 'random' (one per episode seed from"
-            " the data's held-out episodes) or a goals file (docs/goals.md)."
-        ),
-    ),
-    goal_data: Path = typer.Option(
-        None, "--goal-data", help="The store --goals random draws from (default: training data)."
-    ),
+    goals: str = typer.Option(None, "--goals", help=GOALS_HELP),
+    goal_data: Path = typer.Option(None, "--goal-data", help=GOAL_DATA_HELP),
     since: int = typer.Option(
         None,
         "--since",
@@ -213,8 +207,7 @@ def evaluate(
         plots=plots,
         command=command_line(),
     )
-    if goal_data is not None and goals != "random":
-        raise UsageError("--goal-data takes --goals random")
+    check_goal_options(goals, goal_data)
     commander = None if goals is None else _goal_commander(goals, goal_data)
     if checkpoint == ALL:
         _sweep(run, policy, env, options, sampling, device, dtype, as_json, since or 0, commander)

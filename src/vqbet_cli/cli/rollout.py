@@ -9,7 +9,10 @@ import typer
 from vqbet_cli.cli.common import (
     DEFAULT_DTYPE,
     DTYPE_HELP,
+    GOAL_DATA_HELP,
+    GOALS_HELP,
     MASK_HELP,
+    check_goal_options,
     out,
     progress_bar,
     require_at_least,
@@ -56,14 +59,8 @@ def rollout(
         help="Also write the episodes as a video (.mp4 or .gif) with step, score and codes.",
     ),
     size: int = typer.Option(256, "--size", help="Video frame size in pixels."),
-    goals: str = typer.Option(
-        None,
-        "--goals",
-        help="A goal-conditioned policy's commanded goals: random or a goals file (as eval).",
-    ),
-    goal_data: Path = typer.Option(
-        None, "--goal-data", help="The store --goals random draws from (default: training data)."
-    ),
+    goals: str = typer.Option(None, "--goals", help=GOALS_HELP),
+    goal_data: Path = typer.Option(None, "--goal-data", help=GOAL_DATA_HELP),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
@@ -86,8 +83,7 @@ def rollout(
         if size < 16:
             raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
-    if goal_data is not None and goals != "random":
-        raise UsageError("--goal-data takes --goals random")
+    check_goal_options(goals, goal_data)
     loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype)
     seeds = list(range(seed, seed + episodes))
     commanded = None
