@@ -182,6 +182,23 @@ def test_deploy_on_the_simulated_robot_commands_the_goals_eval_commands(
     assert deployed_coverage == pytest.approx(evaluated_coverage)
 
 
+def test_a_goal_conditioned_zoo_folder_is_commanded_its_held_out_goals(
+    cli, pusht_goal_run: Path
+) -> None:
+    exported = cli("zoo", "add", pusht_goal_run, "--out", "zoo-goal", "--name", "goal")
+    assert exported.code == 0, exported.stderr
+    args = ["--policy", "zoo-goal", "--episodes", "2", "--no-plots", "--json", "--goals", "random"]
+    from_run = cli("eval", "--run", pusht_goal_run, *args[2:])
+    from_zoo = cli("eval", *args, "--goal-data", "p.zarr")
+    assert from_run.code == 0 and from_zoo.code == 0, from_zoo.stderr
+    # The same held-out episodes, the same goals, the same episodes.
+    assert json.loads(from_zoo.stdout)["goals"] == json.loads(from_run.stdout)["goals"]
+    assert (
+        json.loads(from_zoo.stdout)["final_coverage"]
+        == json.loads(from_run.stdout)["final_coverage"]
+    )
+
+
 def test_goals_for_a_policy_that_takes_none_are_refused(cli, in_tmp: Path, tiny_data, tiny_config):
     args = ["--data", tiny_data, "--run", "runs/plain", "--config", tiny_config, "--device", "cpu"]
     assert cli("train", *args).code == 0
