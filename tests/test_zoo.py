@@ -81,7 +81,7 @@ def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
     assert abs(evaluation["entropy_bits"] - data_bits) <= 0.25 * data_bits
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen"])
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image"])
 def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
     from vqbet_cli.artifacts.zoo_verify import verify_model
 
@@ -107,6 +107,12 @@ PINNED_ACTIONS = {
          [236.29041, 108.38744]],
         [[379.12085, 225.25238], [378.50034, 239.5685], [378.2543, 253.47736],
          [378.66943, 268.39169]],
+    ],
+    "pusht-image": [  # target pixel positions, from the frames and the agent position
+        [[243.71373, 96.068123], [257.73645, 84.876923], [266.8909, 76.058113],
+         [283.81271, 65.428108]],
+        [[377.69135, 199.1225], [396.96689, 210.81262], [400.73111, 223.54889],
+         [405.67264, 236.96094]],
     ],
     "blockpush": [  # pusher moves, metres
         [[-0.00047098825, 0.030102124], [0.0044733929, 0.030272074],
@@ -156,17 +162,19 @@ def closed_loop_actions(name: str, steps: int = 4) -> np.ndarray:
     card = json.loads((shipped(name) / "card.json").read_text())
     assert policy.sampling.temperature == card["sampling"]["temperature"]
     assert policy.sampling.seed == 0
+    from vqbet_cli.observations import stack
+
     envs = [make_env(policy.env) for _ in PIN_SEEDS]
-    obs = np.stack([env.reset(seed=seed)[0] for env, seed in zip(envs, PIN_SEEDS, strict=True)])
+    obs = stack([env.reset(seed=seed)[0] for env, seed in zip(envs, PIN_SEEDS, strict=True)])
     policy.reset(len(PIN_SEEDS), keys=PIN_SEEDS)
     actions = []
     for _ in range(steps):
         actions.append(policy.act_batch(obs))
-        obs = np.stack([env.step(a)[0] for env, a in zip(envs, actions[-1], strict=True)])
+        obs = stack([env.step(a)[0] for env, a in zip(envs, actions[-1], strict=True)])
     return np.stack(actions, axis=1)
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen"])
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image"])
 def test_zoo_model_actions_are_pinned(name: str) -> None:
     # The first step's actions depend on the reset observations alone; later ones also on
     # the environment's response to the actions before.
@@ -197,8 +205,11 @@ def widened_band(interval: dict, episodes: int, top: float, z: float = 3.0) -> t
 #   measured 0.80. The 5 runs of 20 in the card's 100 episodes: 0.60 .. 0.80.
 # - kitchen, tasks done of 4 over 10 episodes, from 3.13 (2.92 .. 3.34) over 100: band
 #   2.115 .. 4; measured 2.6. The 10 runs of 10 in the card's 100 episodes: 2.6 .. 3.8.
+# - pusht-image, final coverage over 20 episodes, from the 500-episode 0.682 (0.651 ..
+#   0.713): band 0.447 .. 0.917 (slow: 35 s on the 2-core AMD EPYC).
 CLOSED_LOOP = {
     "pusht": ("final_coverage", 20, 1.0),
+    "pusht-image": ("final_coverage", 20, 1.0),
     "blockpush": ("p2", 20, 1.0),
     "kitchen": ("tasks_mean", 10, 4.0),
 }
@@ -206,7 +217,12 @@ CLOSED_LOOP = {
 
 @pytest.mark.parametrize(
     "name",
-    ["pusht", "blockpush", pytest.param("kitchen", marks=pytest.mark.slow)],
+    [
+        "pusht",
+        "blockpush",
+        pytest.param("pusht-image", marks=pytest.mark.slow),
+        pytest.param("kitchen", marks=pytest.mark.slow),
+    ],
 )
 def test_zoo_model_closed_loop_stays_in_its_band(
     name: str, cli, tmp_path, monkeypatch: pytest.MonkeyPatch

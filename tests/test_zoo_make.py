@@ -20,7 +20,7 @@ from tests.train.conftest import TINY_CONFIG
 
 REPO = Path(__file__).resolve().parents[1]
 ZOO = REPO / "zoo"
-MODELS = ("pusht", "blockpush", "kitchen")
+MODELS = ("pusht", "blockpush", "kitchen", "pusht-image")
 
 
 def bash(script: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess[str]:
