@@ -61,7 +61,7 @@ def test_benchmark_measures_every_method_of_the_registry_by_default(cli) -> None
     from vqbet_cli.models.methods import method_names
 
     text = " ".join(cli("benchmark", "--help").stdout.replace("│", " ").split())
-    assert f"[default: {','.join(method_names())}]" in text
+    assert f"(default: every method, {', '.join(method_names())})" in text
 
 
 def test_benchmark_refuses_an_unknown_training_precision(cli) -> None:

@@ -40,7 +40,11 @@ def register(app: typer.Typer) -> None:
 def benchmark(
     policy: str = typer.Option("zoo:pusht", "--policy", help="Run directory or zoo name."),
     methods: str = typer.Option(
-        ",".join(method_names()), "--methods", help="Comma-separated methods."
+        ",".join(method_names()),
+        "--methods",
+        # The default is named in the help text, which wraps; a default that long is cut.
+        help=f"Comma-separated methods (default: every method, {', '.join(method_names())}).",
+        show_default=False,
     ),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda, mps or auto."),
     threads: int = typer.Option(None, "--threads", help="torch CPU threads."),
