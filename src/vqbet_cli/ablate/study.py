@@ -296,8 +296,7 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     if policy.goal_window:
         # Goal-conditioned arms: every arm commanded the same goals, drawn from the base
         # run's held-out episodes, and ranked by the goal score first.
-        from vqbet_cli.evaluate.goals import held_out_goals
-        from vqbet_cli.evaluate.sweep import goal_metric
+        from vqbet_cli.evaluate.goals import goal_metric, held_out_goals
 
         seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
         goals, where = held_out_goals(study.base, env, policy.goal_window, seeds)

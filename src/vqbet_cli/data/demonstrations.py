@@ -182,6 +182,12 @@ def split_episodes(
     return np.sort(order[n_hold:]), np.sort(order[:n_hold])
 
 
+def policy_split(n_episodes: int, cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The episodes a run's policy trains on and those it holds out, from its pool."""
+    pool = episode_pool(n_episodes, cfg.data_fraction, cfg.train.seed)
+    return split_episodes(n_episodes, cfg.train.holdout_fraction, cfg.train.seed, pool)
+
+
 def step_windows(episode_ends: np.ndarray, episodes: np.ndarray) -> np.ndarray:
     """(episode, step) rows for every step of the chosen episodes."""
     lengths = np.diff(np.concatenate([[0], episode_ends]))

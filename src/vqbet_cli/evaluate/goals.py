@@ -70,10 +70,21 @@ def _with_goals() -> str:
     return ", ".join(name for name in env_names() if get_spec(name).goals is not None) or "none"
 
 
+def goal_metric(env: str) -> str:
+    """The metric that ranks evaluations with commanded goals in `env`."""
+    from vqbet_cli.envs.registry import get_spec
+
+    spec = get_spec(env)
+    task = spec.goals
+    return task.main_metric if task is not None and task.main_metric else spec.main_metric
+
+
 def final_observations(obs: np.ndarray, window: int) -> np.ndarray:
-    """An episode's last `window` observations (T, O) -> (window, O), its first repeated
-    where it is shorter, as `final` training goals are taken."""
-    index = np.maximum(np.arange(len(obs) - window, len(obs)), 0)
+    """An episode's last `window` observations (T, O) -> (window, O), taken as `final`
+    training goals are (data/goals.py: the first repeated where the episode is shorter)."""
+    from vqbet_cli.data.goals import final_goal_indices
+
+    index = final_goal_indices(np.array([len(obs)]), np.zeros((1, 2), np.int64), window)[0]
     return np.asarray(obs, dtype=np.float32)[index]
 
 
@@ -99,24 +110,29 @@ def draw_goals(
     if absent:
         raise DataError(f"{data}: no episode metadata {', '.join(absent)} to draw {env} goals from")
     meta = {name: store.meta(name) for name in task.meta_keys}
+    # Each key read once, whole, and sliced per episode (not one read per episode).
+    columns = {key: store.read(key) for key in task.keys}
     pool = np.arange(store.n_episodes) if episodes is None else np.asarray(episodes, np.int64)
     # The episodes that fulfilled a command (a Kitchen demo that did 4 tasks), with it.
     commands = {}
     for episode in pool.tolist():
-        arrays = store.episode(episode, list(task.keys)) if task.keys else {}
+        steps = store.episode_slice(episode)
+        arrays = {key: value[steps] for key, value in columns.items()}
         fulfilled = task.command(arrays, {name: meta[name][episode] for name in meta})
         if fulfilled is not None:
             commands[episode] = fulfilled
     if not commands:
         raise DataError(f"{data}: none of its {len(pool)} episodes gives a {env} goal")
     candidates = list(commands)
+    # Built from each evaluation episode's own scene where the goal depends on it.
+    obs = store.read(obs_key) if task.scene_goal is None else None
     goals = []
     for seed in seeds:
         pick = np.random.default_rng([GOAL_STREAM, int(seed)]).integers(len(candidates))
         episode = candidates[int(pick)]
         observed = None
-        if task.scene_goal is None:  # else built from each evaluation episode's scene
-            observed = final_observations(store.episode(episode, [obs_key])[obs_key], window)
+        if obs is not None:
+            observed = final_observations(obs[store.episode_slice(episode)], window)
         goals.append(
             CommandedGoal(
                 seed=int(seed),
@@ -268,14 +284,11 @@ def _held_out(root: Path, data: Path) -> list[int] | None:
     """The episodes of `data` the policy did not train on: from its run's config (the split
     training made), else from its metrics.json; None where neither says (all episodes)."""
     from vqbet_cli.artifacts.runs import POLICY, load_run_config
-    from vqbet_cli.data.demonstrations import episode_pool, split_episodes
+    from vqbet_cli.data.demonstrations import policy_split
     from vqbet_cli.data.store import EpisodeStore
 
     if (root / "config.yaml").exists() and (root / POLICY).is_dir():
-        cfg = load_run_config(root)
-        n = EpisodeStore.open(data).n_episodes
-        pool = episode_pool(n, cfg.data_fraction, cfg.train.seed)
-        _, held = split_episodes(n, cfg.train.holdout_fraction, cfg.train.seed, pool)
+        _, held = policy_split(EpisodeStore.open(data).n_episodes, load_run_config(root))
         return held.tolist() or None
     metrics = root / POLICY / "metrics.json"
     if metrics.exists():

@@ -44,15 +44,6 @@ def kept_checkpoints(run: Path, since: int = 0) -> list[int | str]:
     return chosen
 
 
-def goal_metric(env: str) -> str:
-    """The metric that ranks evaluations with commanded goals in `env`."""
-    from vqbet_cli.envs.registry import get_spec
-
-    spec = get_spec(env)
-    task = spec.goals
-    return task.main_metric if task is not None and task.main_metric else spec.main_metric
-
-
 def sweep_checkpoints(
     run: Path,
     env: str | None,
@@ -102,6 +93,8 @@ def sweep_checkpoints(
                 data_side = find_data_side(options.data, policy.info, env, note)
             each = dataclasses.replace(options, compare_data=False, data=None)
             if goals is not None:  # the same goals for every checkpoint, ranked by their score
+                from vqbet_cli.evaluate.goals import goal_metric
+
                 each = goals(policy, env, each)
                 metric = goal_metric(env)
         progress = announce(index + 1, len(checkpoints), checkpoint) if announce else None

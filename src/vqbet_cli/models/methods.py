@@ -32,7 +32,8 @@ if TYPE_CHECKING:
     import numpy as np
     from torch import nn
 
-DIFFUSION_MODULE = "vqbet_cli.models.baselines.diffusion"
+BASELINES = "vqbet_cli.models.baselines"
+DIFFUSION_MODULE = f"{BASELINES}.diffusion"
 
 
 @dataclass
@@ -115,20 +116,25 @@ def _build_vqbet(
     return model
 
 
-def _build_bc(
-    cfg: BCConfig,
-    obs_dim: int,
-    action_dim: int,
-    fit: FitData | None,
-    tokenizer: Any,
-    goal_window: int = 0,
-) -> nn.Module:
-    from vqbet_cli.models.baselines.bc import BCPolicy
+def _fitting_normalizers(module: str, class_name: str) -> Builder:
+    """The builder of a baseline whose model is `class_name(cfg, obs_dim, action_dim,
+    goal_window)` of `module` and fits only its normalisers (BC, BESO)."""
 
-    model = BCPolicy(cfg, obs_dim, action_dim, goal_window)
-    if fit is not None:
-        fit_normalizers(model, fit)
-    return model
+    def build(
+        cfg: Any,
+        obs_dim: int,
+        action_dim: int,
+        fit: FitData | None,
+        tokenizer: Any,
+        goal_window: int = 0,
+    ) -> nn.Module:
+        model_class = getattr(importlib.import_module(module), class_name)
+        model = model_class(cfg, obs_dim, action_dim, goal_window)
+        if fit is not None:
+            fit_normalizers(model, fit)
+        return model
+
+    return build
 
 
 def _build_bet(
@@ -182,32 +188,18 @@ def _diffusion_method(name: str, backbone: str) -> Method:
     return Method(name, "diffusion", False, DiffusionConfig, build, {"backbone": backbone}, require)
 
 
-def _build_beso(
-    cfg: BESOConfig,
-    obs_dim: int,
-    action_dim: int,
-    fit: FitData | None,
-    tokenizer: Any,
-    goal_window: int = 0,
-) -> nn.Module:
-    from vqbet_cli.models.baselines.beso import BESOPolicy
-
-    model = BESOPolicy(cfg, obs_dim, action_dim, goal_window)
-    if fit is not None:
-        fit_normalizers(model, fit)
-    return model
-
+_BUILD_BESO = _fitting_normalizers(f"{BASELINES}.beso", "BESOPolicy")
 
 METHODS: dict[str, Method] = {
     "vqbet": Method("vqbet", "policy", True, VQBeTConfig, _build_vqbet),
-    "bc": Method("bc", "bc", False, BCConfig, _build_bc),
+    "bc": Method("bc", "bc", False, BCConfig, _fitting_normalizers(f"{BASELINES}.bc", "BCPolicy")),
     "bet": Method("bet", "bet", False, BeTConfig, _build_bet),
     "diffusion-c": _diffusion_method("diffusion-c", "conv"),
     "diffusion-t": _diffusion_method("diffusion-t", "transformer"),
     # BESO conditioned on the goal (C-BESO), and with classifier-free guidance (CFG-BESO).
-    "c-beso": Method("c-beso", "beso", False, BESOConfig, _build_beso, {"guided": False}),
+    "c-beso": Method("c-beso", "beso", False, BESOConfig, _BUILD_BESO, {"guided": False}),
     "cfg-beso": Method(
-        "cfg-beso", "beso", False, BESOConfig, _build_beso, {"guided": True}, needs_goal=True
+        "cfg-beso", "beso", False, BESOConfig, _BUILD_BESO, {"guided": True}, needs_goal=True
     ),
 }
 

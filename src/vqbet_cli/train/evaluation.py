@@ -153,7 +153,7 @@ class PeriodicEvaluation:
     ) -> None:
         from vqbet_cli.artifacts.runs import POLICY
         from vqbet_cli.envs.registry import get_spec
-        from vqbet_cli.evaluate.sweep import goal_metric
+        from vqbet_cli.evaluate.goals import goal_metric
 
         self.run, self.model, self.train = Path(run), model, train
         self.env = evaluation_env(env) if train.eval_every > 0 else env

@@ -30,10 +30,9 @@ from vqbet_cli.config import RunConfig, VQBeTConfig
 from vqbet_cli.data.demonstrations import (
     BatchSampler,
     Demonstrations,
-    episode_pool,
     load_demonstrations,
     policy_indices,
-    split_episodes,
+    policy_split,
     step_windows,
     tokenizer_chunks,
     tokenizer_split,
@@ -221,8 +220,7 @@ def train_policy(
 
     if tcfg.eval_every:
         check_periodic_evaluation(cfg, demos.env)  # refused now, not at the first evaluation
-    pool = episode_pool(demos.n_episodes, cfg.data_fraction, tcfg.seed)
-    train_eps, hold_eps = split_episodes(demos.n_episodes, tcfg.holdout_fraction, tcfg.seed, pool)
+    train_eps, hold_eps = policy_split(demos.n_episodes, cfg)
     if (warning := _config_warning(demos, train_eps, mcfg)) is not None:
         from vqbet_cli.console import err
 
