@@ -23,7 +23,7 @@ OFFSET_CODES = ("sampled", "true")
 PRECISIONS = ("fp32", "bf16")  # of policy training
 DIFFUSION_BACKBONES = ("conv", "transformer")
 # Where a training window's goal comes from, by hindsight (see GoalConfig).
-GOAL_SOURCES = ("final", "future")
+GOAL_SOURCES = ("final", "future", "subgoal")
 DIFFUSION_SCHEDULERS = ("ddim", "ddpm")
 BETA_SCHEDULES = ("squaredcos", "linear")  # of the diffusion noise
 
@@ -349,8 +349,10 @@ class GoalConfig:
 
     `window` 0 (the default): unconditional. In training the goal is taken from the same
     episode by hindsight: `final`, its last `window` observations (the paper's o[N-g:N]),
-    or `future`, a segment ending at a step drawn uniformly after the window's last step
-    (every goal observation lies in that future). At evaluation a goal is commanded.
+    `future`, a segment ending at a step drawn uniformly after the window's last step
+    (every goal observation lies in that future), or `subgoal`, the segment ending where
+    the episode next reaches one of its environment's named sub-goals (Kitchen: a task
+    done), its last steps where none is left. At evaluation a goal is commanded.
     """
 
     window: int = 0  # g

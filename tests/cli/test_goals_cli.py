@@ -71,6 +71,17 @@ def test_a_bad_goal_source_is_refused_in_one_line(
     assert "GoalConfig.source must be one of final, future" in line
 
 
+def test_subgoal_goals_on_data_without_named_sub_goals_are_refused_before_training(
+    cli, in_tmp: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    args = ["--data", tiny_data, "--run", "runs/g", "--config", tiny_config, "--device", "cpu"]
+    result = cli("train", *args, "--goal-window", "2", "--goal-source", "subgoal")
+    assert result.code != 0
+    (line,) = result.stderr.strip().splitlines()
+    assert "goal source 'subgoal' needs data of an environment with named sub-goals" in line
+    assert not Path("runs/g/tokenizer").exists() and not Path("runs/g/policy").exists()
+
+
 @pytest.fixture
 def pusht_goal_run(
     cli, in_tmp: Path, pusht_subset: Path, tiny_config: Path, monkeypatch: pytest.MonkeyPatch

@@ -8,7 +8,14 @@ import torch
 
 from vqbet_cli.config import GoalConfig
 from vqbet_cli.data.demonstrations import step_windows
-from vqbet_cli.data.goals import GoalSampler, final_goal_indices, future_goal_indices
+from vqbet_cli.data.goals import (
+    GoalSampler,
+    final_goal_indices,
+    future_goal_indices,
+    subgoal_goal_indices,
+    subgoals_reached,
+)
+from vqbet_cli.errors import UsageError
 
 # Episodes of 5, 2 and 7 steps: global steps 0-4, 5-6, 7-13.
 ENDS = np.array([5, 7, 14])
@@ -54,13 +61,42 @@ def test_future_goal_ends_cover_every_later_step() -> None:
     assert future_goal_indices(ENDS, windows, 2, np.array([1 - 1e-12]))[0].tolist() == [12, 13]
 
 
-@pytest.mark.parametrize("source", ["final", "future"])
+# Sub-goals reached at global steps 2 (episode 0), 9 and 12 (episode 2); none in episode 1.
+REACHED = np.isin(np.arange(14), [2, 9, 12])
+
+
+def test_subgoal_goals_end_where_the_next_sub_goal_of_the_same_episode_is_reached() -> None:
+    windows = step_windows(ENDS, np.arange(3))
+    goals = subgoal_goal_indices(ENDS, windows, 2, REACHED)
+    # Episode 0: before step 2 the goal ends there; after it none is left: its last steps.
+    np.testing.assert_array_equal(goals[0], [1, 2])
+    np.testing.assert_array_equal(goals[1], [2, 2])  # clipped to stay after the step
+    np.testing.assert_array_equal(goals[2], [3, 4])  # a sub-goal at the step itself is past
+    np.testing.assert_array_equal(goals[4], [4, 4])  # the last step: its own
+    # Episode 1 reaches none: its last steps, never episode 2's sub-goal at 9.
+    np.testing.assert_array_equal(goals[5], [6, 6])
+    # Episode 2: 9 until it is passed, then 12, then the episode's end.
+    np.testing.assert_array_equal(goals[7], [8, 9])
+    np.testing.assert_array_equal(goals[9], [11, 12])
+    np.testing.assert_array_equal(goals[12], [13, 13])
+    assert (EPISODE_OF[goals] == windows[:, :1]).all()
+
+
+def test_sub_goals_are_marked_episode_by_episode_by_the_environment() -> None:
+    obs = np.zeros((14, 30), dtype=np.float32)
+    with pytest.raises(UsageError, match="named sub-goals.*this data's environment is pusht"):
+        subgoals_reached("pusht", obs, ENDS)
+    with pytest.raises(UsageError, match="not recorded"):
+        subgoals_reached(None, obs, ENDS)
+
+
+@pytest.mark.parametrize("source", ["final", "future", "subgoal"])
 def test_the_sampler_is_seeded_and_its_generator_restores(source: str) -> None:
     windows = step_windows(ENDS, np.arange(3))
     rows = torch.arange(14)
     goal = GoalConfig(window=2, source=source)
-    first = GoalSampler(ENDS, windows, goal, seed=3)
-    again = GoalSampler(ENDS, windows, goal, seed=3)
+    first = GoalSampler(ENDS, windows, goal, seed=3, reached=REACHED)
+    again = GoalSampler(ENDS, windows, goal, seed=3, reached=REACHED)
     a = first(rows)
     assert a.shape == (14, 2)
     torch.testing.assert_close(a, again(rows))

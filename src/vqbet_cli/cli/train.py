@@ -43,9 +43,11 @@ those cameras (PushT: pusht-image).
 
 --goal-window G conditions the policy on a goal: G observations read as tokens before its
 window (the paper's conditional formulation; config section `goal`). Training takes each
-window's goal from its own episode: its last G steps (--goal-source final, the paper's) or
-a segment after the window (--goal-source future). Evaluating with commanded goals is not
-available yet.
+window's goal from its own episode: its last G steps (--goal-source final, the paper's), a
+segment after the window (--goal-source future), or the steps where the episode next
+reaches a named sub-goal (--goal-source subgoal: Kitchen's tasks). With --eval-every, the
+evaluations command goals drawn from the run's held-out episodes (as `vqbet eval --goals
+random`).
 
 --precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
@@ -97,7 +99,7 @@ def train(
     goal_source: str = typer.Option(
         None,
         "--goal-source",
-        help="Training goals by hindsight: final (the episode's last steps) or future.",
+        help="Training goals by hindsight: final (the episode's last steps), future or subgoal.",
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
@@ -194,6 +196,11 @@ def run_stages(
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg)  # refused before the tokenizer trains
+    if stage in ("gpt", "all") and cfg.goal.conditioned and cfg.goal.source == "subgoal":
+        from vqbet_cli.data.goals import subgoal_marker
+        from vqbet_cli.data.store import EpisodeStore
+
+        subgoal_marker(EpisodeStore.open(cfg.data).env)  # refused before the tokenizer trains
     if stage in ("gpt", "all"):
         from vqbet_cli.device import resolve_device
         from vqbet_cli.train.precision import check_precision

@@ -1,13 +1,16 @@
 """Goals by hindsight: which steps of an episode a training window is conditioned on.
 
 A goal-conditioned policy reads g goal observations before its window (GoalConfig). In
-training they come from the window's own episode: its last g steps (`final`), or a
-segment ending at a step drawn uniformly after the window's last step (`future`). Both are
-pure index arithmetic on (episode, step) rows, like data/windows.py; a goal never crosses
-into another episode.
+training they come from the window's own episode: its last g steps (`final`), a segment
+ending at a step drawn uniformly after the window's last step (`future`), or the segment
+ending where the episode next reaches one of its environment's named sub-goals after the
+window (`subgoal`: Kitchen's tasks). All are index arithmetic on (episode, step) rows, like
+data/windows.py; a goal never crosses into another episode.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -50,24 +53,78 @@ def future_goal_indices(
     return first[:, None] + np.maximum(offsets, lowest[:, None])
 
 
+def subgoal_goal_indices(
+    episode_ends: np.ndarray, windows: np.ndarray, window: int, reached: np.ndarray
+) -> np.ndarray:
+    """Global indices (N, g) of the segment ending at the first step after each row's step
+    where a sub-goal is reached (`reached`, a bool per global step), or at the episode's
+    last step where none is left; clipped like `future` so that it stays after the row's
+    step."""
+    first, length, step = _episode_bounds(episode_ends, windows)
+    last = first + length - 1
+    lowest = first + np.minimum(step + 1, length - 1)
+    marked = np.flatnonzero(np.asarray(reached, dtype=bool))
+    at = np.searchsorted(marked, lowest)
+    candidate = marked[np.minimum(at, max(len(marked) - 1, 0))] if len(marked) else last
+    end = np.where((at < len(marked)) & (candidate <= last), candidate, last)
+    offsets = end[:, None] - (window - 1) + np.arange(window)[None, :]
+    return np.maximum(offsets, lowest[:, None])
+
+
+def subgoal_marker(env: str | None) -> Callable[[np.ndarray], np.ndarray]:
+    """The data's environment's sub-goal marker (GoalTask.subgoals); a UsageError where it
+    names none."""
+    from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.errors import UsageError
+
+    spec = get_spec(env) if env else None
+    marker = spec.goals.subgoals if spec is not None and spec.goals is not None else None
+    if marker is None:
+        raise UsageError(
+            "goal source 'subgoal' needs data of an environment with named sub-goals "
+            f"(kitchen's tasks); this data's environment is {env or 'not recorded'}"
+        )
+    return marker
+
+
+def subgoals_reached(env: str | None, obs: np.ndarray, episode_ends: np.ndarray) -> np.ndarray:
+    """Per global step: whether its episode reaches one of the environment's named
+    sub-goals there, marked episode by episode."""
+    marker = subgoal_marker(env)
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    reached = np.zeros(len(obs), dtype=bool)
+    for start, end in zip(episode_starts(ends), ends, strict=True):
+        reached[start:end] = marker(np.asarray(obs[start:end]))
+    return reached
+
+
 class GoalSampler:
     """The goal indices (B, g) of training rows, drawn per batch for `future` goals from a
-    generator that is checkpointed with the run (resumed training draws the same)."""
+    generator that is checkpointed with the run (resumed training draws the same). `final`
+    and `subgoal` goals are fixed per row; `subgoal` needs `reached` (subgoals_reached)."""
 
     def __init__(
-        self, episode_ends: np.ndarray, windows: np.ndarray, goal: GoalConfig, seed: int
+        self,
+        episode_ends: np.ndarray,
+        windows: np.ndarray,
+        goal: GoalConfig,
+        seed: int,
+        reached: np.ndarray | None = None,
     ) -> None:
         self.episode_ends, self.windows, self.goal = episode_ends, windows, goal
         self.generator = torch.Generator().manual_seed(seed)
-        self._final = (
-            torch.from_numpy(final_goal_indices(episode_ends, windows, goal.window))
-            if goal.source == "final"
-            else None
-        )
+        fixed = None
+        if goal.source == "final":
+            fixed = final_goal_indices(episode_ends, windows, goal.window)
+        elif goal.source == "subgoal":
+            if reached is None:
+                raise ValueError("subgoal goals need the steps where sub-goals are reached")
+            fixed = subgoal_goal_indices(episode_ends, windows, goal.window, reached)
+        self._fixed = None if fixed is None else torch.from_numpy(fixed)
 
     def __call__(self, rows: torch.Tensor) -> torch.Tensor:
-        if self._final is not None:
-            return self._final[rows.cpu()]
+        if self._fixed is not None:
+            return self._fixed[rows.cpu()]
         uniforms = torch.rand(len(rows), generator=self.generator, dtype=torch.float64)
         picked = self.windows[rows.cpu().numpy()]
         return torch.from_numpy(

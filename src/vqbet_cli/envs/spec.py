@@ -65,6 +65,10 @@ class GoalTask:
     # observation (O,), command, window) -> the goal observations (window, O), built after
     # the reset instead of taken from the episode the command came from.
     scene_goal: Callable[[Any, Mapping[str, Any], int], Any] | None = None
+    # An episode's observations (T, O) -> a bool per step, true where one of the
+    # environment's named sub-goals is first reached (the `subgoal` hindsight source;
+    # None: the environment names none).
+    subgoals: Callable[[Any], Any] | None = None
 
 
 @dataclass(frozen=True)

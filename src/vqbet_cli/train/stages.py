@@ -37,7 +37,7 @@ from vqbet_cli.data.demonstrations import (
     tokenizer_chunks,
     tokenizer_split,
 )
-from vqbet_cli.data.goals import GoalSampler
+from vqbet_cli.data.goals import GoalSampler, subgoals_reached
 from vqbet_cli.device import resolve_device
 from vqbet_cli.errors import DataError
 from vqbet_cli.models.methods import FitData, Method, build_model, get_method
@@ -248,11 +248,14 @@ def train_policy(
     act_t = torch.from_numpy(demos.actions).to(dev)
     act_idx_t = torch.from_numpy(act_idx).to(dev)
     # Goals by hindsight from each window's episode, drawn per batch for `future` goals.
-    goals = (
-        GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2)
-        if cfg.goal.conditioned
-        else None
-    )
+    goals = None
+    if cfg.goal.conditioned:
+        reached = (
+            subgoals_reached(demos.env, demos.obs, demos.episode_ends)
+            if cfg.goal.source == "subgoal"
+            else None
+        )
+        goals = GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2, reached)
     observations = window_observations(demos, obs_idx, dev, goals)
     sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)

@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vqbet_cli.envs.kitchen.goals import GOALS, commanded_in_order, commanded_tasks
+from vqbet_cli.envs.kitchen.goals import (
+    GOALS,
+    commanded_in_order,
+    commanded_tasks,
+    tasks_reached,
+)
 from vqbet_cli.envs.kitchen.metrics import kitchen_metrics
 from vqbet_cli.evaluate.rollouts import Episode
 
@@ -82,3 +87,17 @@ def test_the_env_scores_the_commanded_sequence_as_the_expert_does_it() -> None:
     assert info["commanded_done"] == 1  # the kettle came before the microwave
     _, info = env.reset(seed=0)
     assert "commanded_done" not in info  # no command, no score
+
+
+def test_the_steps_where_tasks_are_first_done_are_read_off_the_states() -> None:
+    from vqbet_cli.envs.kitchen.env import task_definitions
+
+    indices, goals, _ = task_definitions()
+    states = np.zeros((6, 30))
+    states[2:, indices["microwave"]] = goals["microwave"]  # done at step 2 and after
+    states[4:, indices["kettle"]] = goals["kettle"]
+    states[5, indices["kettle"]] = 0.0  # knocked off again: still first done at 4
+    assert tasks_reached(states).tolist() == [False, False, True, False, True, False]
+    assert GOALS.subgoals is tasks_reached
+    with pytest.raises(ValueError, match=r"\(30,\) states"):
+        tasks_reached(np.zeros((6, 59)))

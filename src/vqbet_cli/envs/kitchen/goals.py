@@ -4,12 +4,18 @@ A goal comes from a demonstration that completed four tasks: its last observatio
 kitchen with those tasks done) for the policy, and its task order (`meta/env_mode`, which
 `vqbet data collect` records) for the environment. The kitchen always starts the same, so
 a demonstration's final state is a goal any episode can reach. The score is how many of
-the commanded tasks were done in the commanded order (`commanded_in_order`)."""
+the commanded tasks were done in the commanded order (`commanded_in_order`).
+
+Its named sub-goals are the seven tasks: `tasks_reached` marks the steps of a demonstration
+where a task is first done, read off the 30-number state as the simulator judges it (the
+`subgoal` hindsight source trains on them, docs/goals.md)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+import numpy as np
 
 from vqbet_cli.envs.spec import GoalTask
 
@@ -60,6 +66,26 @@ def commanded_in_order(commanded: Sequence[int], completed: Sequence[int]) -> in
     return done
 
 
+def tasks_reached(obs: Any) -> np.ndarray:
+    """A bool per step of an episode's 30-number states (T, 30): true where a task is first
+    within the simulator's distance of its goal (a task, once done, stays done)."""
+    from vqbet_cli.envs.kitchen.env import STATE_DIM, task_definitions
+
+    states = np.asarray(obs, dtype=np.float64)
+    if states.ndim != 2 or states.shape[1] != STATE_DIM:
+        raise ValueError(
+            f"kitchen sub-goals are read off ({STATE_DIM},) states, not {states.shape[1:]}"
+        )
+    indices, goals, threshold = task_definitions()
+    reached = np.zeros(len(states), dtype=bool)
+    for task, index in indices.items():
+        # The state is the full qpos (robot 9, objects 21): the task's indices read it directly.
+        done = np.linalg.norm(states[:, index] - goals[task], axis=1) < threshold
+        if done.any():
+            reached[int(np.argmax(done))] = True
+    return reached
+
+
 GOALS = GoalTask(
     keys=(),
     meta_keys=(MODE_META,),
@@ -67,4 +93,5 @@ GOALS = GoalTask(
     reset_options=reset_options,
     keys_help="tasks: four distinct task names, in the order to do them",
     main_metric="goal_tasks_mean",
+    subgoals=tasks_reached,
 )
