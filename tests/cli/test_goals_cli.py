@@ -150,7 +150,11 @@ def test_eval_commands_random_goals_and_a_goals_file_repeats_them(
     from vqbet_cli.data.store import EpisodeStore
 
     steps = [e["steps"] for e in json.loads((folder / "metrics.json").read_text())["per_episode"]]
-    assert EpisodeStore.open("r.zarr").lengths.tolist() == steps
+    stored = EpisodeStore.open("r.zarr")
+    assert stored.lengths.tolist() == steps
+    # The store keeps what each episode was commanded.
+    commands = [{"seed": g["seed"], "command": g["command"]} for g in written["goals"]]
+    assert stored.attrs["source"]["goals"] == commands
     repeated = json.loads(again.stdout)
     for key in ("final_coverage", "max_coverage", "success_rate"):
         assert repeated[key] == metrics[key]

@@ -104,7 +104,7 @@ def rollout(
             goals=commanded,
         )
     if dest is not None:
-        _write_store(dest, force, env, loaded.info.get("path"), results)
+        _write_store(dest, force, env, loaded.info.get("path"), results, commanded)
     if video is not None:
         from vqbet_cli.evaluate.video import episode_frames, write_video
 
@@ -132,7 +132,17 @@ def check_video_target(path: Path, force: bool) -> None:
     ensure_writable_target(path, force)
 
 
-def _write_store(dest: Path, force: bool, env: str, policy: str | None, results: list) -> None:
+def _write_store(
+    dest: Path,
+    force: bool,
+    env: str,
+    policy: str | None,
+    results: list,
+    goals: list | None = None,
+) -> None:
+    """The rolled-out episodes as an episode store; with commanded goals, its `source`
+    attribute keeps each episode's command (seed and reset options), which `vqbet eval
+    --goals` files take."""
     import numpy as np
 
     from vqbet_cli import observations
@@ -151,7 +161,7 @@ def _write_store(dest: Path, force: bool, env: str, policy: str | None, results:
             image_keys=observations.image_keys(observations.episode_arrays(results[0].obs[:1]))
             if results and results[0].obs
             else (),
-            attrs={"source": {"format": "rollout", "policy": policy}},
+            attrs={"source": _source(policy, goals)},
         ) as store,
     ):
         for episode in results:
@@ -167,3 +177,10 @@ def _write_store(dest: Path, force: bool, env: str, policy: str | None, results:
             if "mode" in episode.final_info:
                 meta["mode"] = np.int64(episode.final_info["mode"])
             store.append_episode(data, meta=meta)
+
+
+def _source(policy: str | None, goals: list | None) -> dict:
+    source: dict = {"format": "rollout", "policy": policy}
+    if goals is not None:
+        source["goals"] = [{"seed": goal.seed, "command": goal.command} for goal in goals]
+    return source
