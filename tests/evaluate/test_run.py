@@ -96,3 +96,14 @@ def test_the_training_data_is_compared_only_where_it_is_and_unchanged(tmp_path: 
     assert side is not None and len(side.labels) == 2 and len(notes) == 2
     with pytest.raises(DataError, match="no such episode store"):
         find_data_side(tmp_path / "nowhere.zarr", info, "blockpush")
+
+
+def test_evaluations_of_the_same_second_get_folders_of_their_own(tmp_path) -> None:
+    from vqbet_cli.evaluate.run import claim_folder
+
+    first = claim_folder(tmp_path / "eval", "pusht-seed1-n2-20261221-110155")
+    (first / "metrics.json").write_text("{}")
+    second = claim_folder(tmp_path / "eval", "pusht-seed1-n2-20261221-110155")
+    assert second.name == "pusht-seed1-n2-20261221-110155-2" and second.is_dir()
+    assert (first / "metrics.json").read_text() == "{}"  # the first one's results kept
+    assert claim_folder(tmp_path / "eval", first.name).name.endswith("-3")

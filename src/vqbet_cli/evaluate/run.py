@@ -149,8 +149,9 @@ def evaluate_policy(
     metrics["per_episode"] = [e.summary() for e in episodes]
     folder = None
     if options.out is not None:
-        folder = Path(options.out) / eval_folder_name(
-            env, options.seed, options.episodes, options.checkpoint
+        folder = claim_folder(
+            Path(options.out),
+            eval_folder_name(env, options.seed, options.episodes, options.checkpoint),
         )
         _write(folder, policy, env, metrics, episodes, data_side, plots)
         if options.goals is not None:
@@ -166,6 +167,20 @@ def eval_folder_name(
     """`ENV[-stepN]-seedS-nN-YYYYmmdd-HHMMSS`, the folder an evaluation is written to."""
     step = f"-step{checkpoint}" if checkpoint is not None else ""
     return f"{env}{step}-seed{seed}-n{episodes}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def claim_folder(parent: Path, name: str) -> Path:
+    """A new folder `parent/name`, or `name-2`, `name-3`... where an evaluation of the same
+    second already holds it: created here, so that two evaluations never share one."""
+    parent.mkdir(parents=True, exist_ok=True)
+    for attempt in range(1, 1000):
+        folder = parent / (name if attempt == 1 else f"{name}-{attempt}")
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue
+        return folder
+    raise FileExistsError(f"{parent}: no free folder for {name}")
 
 
 def find_data_side(
