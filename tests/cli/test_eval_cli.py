@@ -198,6 +198,9 @@ def test_eval_checkpoint_all_ranks_every_kept_checkpoint_on_the_same_seeds(
     assert alone.code == 0, alone.stderr
     by_checkpoint = {r["checkpoint"]: r for r in rows}
     assert json.loads(alone.stdout)["final_coverage"]["mean"] == by_checkpoint[20]["final_coverage"]
+    # A checkpoint knows its run's training data, and is compared with it.
+    assert "training data" not in alone.stderr
+    assert json.loads(alone.stdout)["data"] is not None
     # The table form names the ranking and the best.
     table = cli("eval", *args, "--seed", "200000", "--no-plots")
     assert table.code == 0, table.stderr

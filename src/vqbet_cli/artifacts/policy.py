@@ -176,11 +176,15 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
     data = locate_data(cfg.data, run)
     env = EpisodeStore.open(data).env if data is not None else None
     info: dict[str, Any] = {"env": camera_env(env) if cameras else env, "checkpoint": step}
+    if data is not None:  # the training data, for evaluations to compare outcomes with
+        info["data"] = str(data)
     tok = None
     if method.needs_tokenizer:
         tok, tok_manifest = run_tokenizer(run)
         action_dim = tok.action_dim
         info["tokenizer_hash"] = tok_manifest["content_hash"]
+        if tok_manifest.get("data_fingerprint"):  # the same data trains both stages
+            info["data_fingerprint"] = tok_manifest["data_fingerprint"]
     else:
         action_dim = int(tensors[f"{inner}action_normalizer.mean"].shape[0])
         info["method"] = method.name
