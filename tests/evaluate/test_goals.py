@@ -140,3 +140,14 @@ def test_a_scene_goal_is_built_from_the_episodes_first_observation() -> None:
         goal.goal_window(GOALS, first, 2), scene_goal(first, {"assignment": [0, 1]}, 2)
     )
     assert "observations" not in goal.as_json()
+
+
+def test_the_line_says_whether_goals_are_final_observations_or_built_from_scenes() -> None:
+    from vqbet_cli.evaluate.goals import _drawn_from
+
+    assert _drawn_from("pusht", "3 held-out episodes", "p.zarr") == (
+        "random: final observations of 3 held-out episodes of p.zarr"
+    )
+    assert _drawn_from("blockpush", "its episodes", "b.zarr") == (
+        "random: commands of its episodes of b.zarr (goals built from each scene)"
+    )

@@ -240,7 +240,7 @@ def commanded_goals(
         recorded = str(data)  # the training data found elsewhere: its held-out episodes
     elif data is not None:
         drawn = draw_goals(data, env, policy.goal_window, seeds)
-        return drawn, f"random: final observations of its episodes of {data}"
+        return drawn, _drawn_from(env, "its episodes", data)
     return held_out_goals(root, env, policy.goal_window, seeds, recorded)
 
 
@@ -260,7 +260,14 @@ def held_out_goals(
     episodes = _held_out(root, data)
     drawn = draw_goals(data, env, window, seeds, episodes)
     kind = f"{len(episodes)} held-out episodes" if episodes is not None else "its episodes"
-    return drawn, f"random: final observations of {kind} of {data}"
+    return drawn, _drawn_from(env, kind, data)
+
+
+def _drawn_from(env: str, episodes: str, data: Any) -> str:
+    """The line that says where random goals came from."""
+    if goal_task(env).scene_goal is not None:
+        return f"random: commands of {episodes} of {data} (goals built from each scene)"
+    return f"random: final observations of {episodes} of {data}"
 
 
 def _training_data(root: Path, recorded: str | None) -> Path:
