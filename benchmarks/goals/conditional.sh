@@ -6,6 +6,21 @@
 #   benchmarks/goals/conditional.sh blockpush|pusht            # train, then the sweep
 #   STEP=N benchmarks/goals/conditional.sh blockpush|pusht     # ... and the report
 set -euo pipefail
+
+# Train the run, or continue it: a stopped policy stage resumes from its last checkpoint.
+train() {
+  local data=$1 run=$2 config=$3
+  if [[ -e $run/policy/manifest.json ]]; then
+    return
+  elif compgen -G "$run/policy/checkpoints/step_*" >/dev/null; then
+    vqbet train --stage gpt --run "$run" --device cpu --resume
+  elif [[ -e $run/tokenizer/manifest.json ]]; then
+    vqbet train --stage gpt --run "$run" --config "$config" --device cpu
+  else
+    vqbet train --stage all --data "$data" --run "$run" --config "$config" --device cpu
+  fi
+}
+
 case "${1:?blockpush or pusht}" in
   blockpush)
     DATA=runs/data/blockpush-goal.zarr
@@ -14,10 +29,7 @@ case "${1:?blockpush or pusht}" in
       vqbet data collect --env blockpush --episodes 3000 --workers 2 --noise 0.003 \
         --takeover zoo:blockpush --takeover-share 0.67 --out "$DATA"
     fi
-    if [[ ! -e $RUN/policy/manifest.json ]]; then
-      vqbet train --stage all --data "$DATA" --run "$RUN" \
-        --config benchmarks/configs/blockpush_goal.yaml --device cpu
-    fi
+    train "$DATA" "$RUN" benchmarks/configs/blockpush_goal.yaml
     ENV=blockpush
     ;;
   pusht)
@@ -27,10 +39,7 @@ case "${1:?blockpush or pusht}" in
       vqbet data import ../shared/data/pusht/pusht_cchi_v7_replay.zarr \
         --format diffusion-policy --out "$DATA"
     fi
-    if [[ ! -e $RUN/policy/manifest.json ]]; then
-      vqbet train --stage all --data "$DATA" --run "$RUN" \
-        --config benchmarks/configs/pusht_goal.yaml --device cpu
-    fi
+    train "$DATA" "$RUN" benchmarks/configs/pusht_goal.yaml
     ENV=pusht
     ;;
   *)
