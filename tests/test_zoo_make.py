@@ -168,6 +168,7 @@ def tiny_blockpush_config() -> str:
     return yaml.safe_dump(cfg)
 
 
+@pytest.mark.slow  # 10 to 30 s on a 2-core CPU
 def test_a_tiny_model_made_like_the_zoo_has_a_card_of_what_was_made(tmp_path: Path) -> None:
     import numpy as np
 

@@ -7,6 +7,7 @@ import json
 import pytest
 
 
+@pytest.mark.slow  # 10 to 30 s on a 2-core CPU
 def test_benchmark_json_has_every_figure(cli, monkeypatch: pytest.MonkeyPatch) -> None:
     from vqbet_cli.timing import measure
 

@@ -183,6 +183,7 @@ def test_inspect_json_on_real_subset(cli, pusht_subset: Path) -> None:
     assert set(report["keys"]["action"]) >= {"min", "max", "mean", "std"}
 
 
+@pytest.mark.slow  # 10 to 30 s on a 2-core CPU
 def test_inspect_real_demos_counts(cli, pusht_zarr: Path) -> None:
     result = cli("data", "inspect", pusht_zarr, "--json")
     assert result.code == 0

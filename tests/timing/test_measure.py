@@ -10,6 +10,7 @@ import pytest
 from vqbet_cli.timing.measure import training_speed
 
 
+@pytest.mark.slow  # about 16 s on a 2-core CPU
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_training_peak_leaves_out_the_parents_memory() -> None:
     baseline = training_speed("zoo:blockpush", "bc", "cpu", 1, 10)["train_peak_mb"]
