@@ -50,15 +50,22 @@ def test_commands_without_goals_refuse_a_goal_conditioned_policy(
     assert not (goal_run / "eval").exists() and not Path("rolled.zarr").exists()
 
 
+def _refused_goal_training(cli, tiny_data: Path, tiny_config: Path, *options: str) -> str:
+    """The one line a goal-conditioned training with `options` is refused with, after
+    checking that it wrote nothing."""
+    args = ["--data", tiny_data, "--run", "runs/g", "--config", tiny_config, "--device", "cpu"]
+    result = cli("train", *args, "--goal-window", "2", *options)
+    assert result.code != 0
+    (line,) = result.stderr.strip().splitlines()
+    assert not Path("runs/g/tokenizer").exists() and not Path("runs/g/policy").exists()
+    return line
+
+
 def test_eval_every_with_goals_the_data_cannot_give_is_refused_before_anything_is_written(
     cli, in_tmp: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
-    args = ["--data", tiny_data, "--run", "runs/g", "--config", tiny_config, "--device", "cpu"]
-    result = cli("train", *args, "--goal-window", "2", "--eval-every", "10")
-    assert result.code != 0
-    (line,) = result.stderr.strip().splitlines()
+    line = _refused_goal_training(cli, tiny_data, tiny_config, "--eval-every", "10")
     assert "no key state to draw pusht goals from" in line  # the store has no PushT states
-    assert not Path("runs/g/tokenizer").exists() and not Path("runs/g/policy").exists()
 
 
 def test_a_bad_goal_source_is_refused_in_one_line(
@@ -74,12 +81,8 @@ def test_a_bad_goal_source_is_refused_in_one_line(
 def test_subgoal_goals_on_data_without_named_sub_goals_are_refused_before_training(
     cli, in_tmp: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
-    args = ["--data", tiny_data, "--run", "runs/g", "--config", tiny_config, "--device", "cpu"]
-    result = cli("train", *args, "--goal-window", "2", "--goal-source", "subgoal")
-    assert result.code != 0
-    (line,) = result.stderr.strip().splitlines()
+    line = _refused_goal_training(cli, tiny_data, tiny_config, "--goal-source", "subgoal")
     assert "goal source 'subgoal' needs data of an environment with named sub-goals" in line
-    assert not Path("runs/g/tokenizer").exists() and not Path("runs/g/policy").exists()
 
 
 @pytest.fixture

@@ -63,10 +63,10 @@ def subgoal_goal_indices(
     first, length, step = _episode_bounds(episode_ends, windows)
     last = first + length - 1
     lowest = first + np.minimum(step + 1, length - 1)
-    marked = np.flatnonzero(np.asarray(reached, dtype=bool))
-    at = np.searchsorted(marked, lowest)
-    candidate = marked[np.minimum(at, max(len(marked) - 1, 0))] if len(marked) else last
-    end = np.where((at < len(marked)) & (candidate <= last), candidate, last)
+    # The next marked step from `lowest` on (a sentinel past every step where none is);
+    # one in a later episode lies past this episode's last step, which then ends the goal.
+    marked = np.append(np.flatnonzero(np.asarray(reached, dtype=bool)), np.iinfo(np.int64).max)
+    end = np.minimum(marked[np.searchsorted(marked, lowest)], last)
     offsets = end[:, None] - (window - 1) + np.arange(window)[None, :]
     return np.maximum(offsets, lowest[:, None])
 
