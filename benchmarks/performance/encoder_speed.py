@@ -2,7 +2,7 @@
 
     python benchmarks/performance/encoder_speed.py [--rounds 7] [--threads 1 2]
         [--batches 1 64] [--kinds compact resnet18] [--size 96] [--crop 84] [--train] [--json]
-        [--channels 16 32 64 64]
+        [--channels 16 32 64 64] [--traced]
 
 Times `ImageEncoder.forward` in evaluation mode (uint8 images in, center crop, float32
 network, features out) for one camera, under `torch.inference_mode()`. Each round times
@@ -11,12 +11,14 @@ round, so slow spells of a shared machine fall on all of them. The table gives, 
 thread count and batch, the p50 of all calls of all rounds (ms per call and per image) and
 the median of the rounds' mean call times. `--train` also times a training pass (training
 mode, random crops, forward and backward of the features' sum, no optimiser step). `--json`
-prints the same as one JSON object.
+prints the same as one JSON object. `--traced` also times the networks traced into graphs
+(`ImageEncoder.trace_networks`, as a fast `Policy` runs them) beside the eager ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import platform
 from collections.abc import Callable
@@ -41,6 +43,7 @@ def main() -> None:
     )
     parser.add_argument("--seconds", type=float, default=0.3, help="timed per case and round")
     parser.add_argument("--train", action="store_true", help="also time forward + backward")
+    parser.add_argument("--traced", action="store_true", help="also time traced networks")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -58,13 +61,19 @@ def main() -> None:
         batch: {"camera": torch.randint(0, 256, (batch, *shape), generator=generator).byte()}
         for batch in args.batches
     }
-    modes = ["eval", "train"] if args.train else ["eval"]
+    traced = {}
+    if args.traced:
+        for kind, encoder in encoders.items():
+            traced[kind] = copy.deepcopy(encoder).eval()
+            if not traced[kind].trace_networks():
+                raise SystemExit(f"the {kind} networks could not be traced")
+    modes = ["eval"] + (["traced"] if args.traced else []) + (["train"] if args.train else [])
     cases = [(m, kind, batch) for m in modes for kind in args.kinds for batch in args.batches]
 
     def call(mode: str, kind: str, batch: int) -> Callable[[], None]:
         """One pass of `kind` on `batch` images in `mode`; the encoder is left in that mode."""
-        encoder, batch_images = encoders[kind], images[batch]
-        if mode == "eval":
+        encoder, batch_images = (traced if mode == "traced" else encoders)[kind], images[batch]
+        if mode in ("eval", "traced"):
             encoder.eval()
 
             def forward() -> None:

@@ -210,3 +210,12 @@ def test_every_baseline_trains_and_acts_behind_the_same_encoder(name: str) -> No
     policy.reset(2)
     for _ in range(3):
         assert np.isfinite(policy.act_batch(parts(rng, 2))).all()
+
+
+def test_a_fast_policy_acts_through_traced_image_networks_as_the_eager_one() -> None:
+    rng = np.random.default_rng(4)
+    model = bc_model()
+    fast, eager = (Policy(model, {"env": "pusht-2cam"}, fast=f) for f in (True, False))
+    assert fast.encoder.images._graphs and not eager.encoder.images._graphs
+    for step in [parts(rng, 1) for _ in range(4)]:
+        np.testing.assert_allclose(fast.act_batch(step), eager.act_batch(step), atol=1e-9)

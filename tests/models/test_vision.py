@@ -314,3 +314,22 @@ def test_a_seed_repeats_the_crops() -> None:
 def test_float64_networks_get_float64_images() -> None:
     encoder = ImageEncoder(_config(), ["cam"]).double()
     assert encoder({"cam": _images(1, 32, 32)}).dtype == torch.float64
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_traced_networks_give_the_eager_features_at_any_batch_until_training(
+    shared: bool,
+) -> None:
+    encoder = ImageEncoder(_config(shared=shared), ["front", "wrist"]).eval()
+    images = {"front": _images(3, 32, 32), "wrist": _images(3, 32, 32, seed=1)}
+    with torch.inference_mode():
+        eager = encoder(images)
+        assert encoder.trace_networks()
+        assert set(encoder._graphs) == set(encoder.networks)
+        traced = encoder(images)
+        one = encoder({camera: batch[:1] for camera, batch in images.items()})
+    torch.testing.assert_close(traced, eager, rtol=0, atol=1e-6)
+    torch.testing.assert_close(one, eager[:1], rtol=0, atol=1e-6)
+    assert "_graphs" not in "".join(encoder.state_dict())
+    encoder.train()
+    assert encoder._graphs == {}  # the weights may change from here on

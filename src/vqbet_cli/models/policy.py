@@ -102,6 +102,8 @@ class Policy:
         if isinstance(model, EncodedModel):
             self.encoder = copy.deepcopy(model.encoder).eval().to(self.device, self.dtype)
             self.encoder.requires_grad_(False)
+            if fast:  # the networks as graphs, like the sampling path (see `_graph`)
+                self.encoder.images.trace_networks()
             model = model.model
         # A copy: the caller's model (perhaps one still training) keeps its dtype and device.
         self.model = copy.deepcopy(model).eval().to(self.device, self.dtype)

@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vqbet_cli.models.compiled import compile_for_inference
 from vqbet_cli.models.vision.config import (
     EncoderConfig,
     EncoderConfigError,
@@ -48,6 +49,9 @@ class ImageEncoder(nn.Module):
             {key: build_network(config.kind, config.feature_dim, config.channels) for key in keys}
         )
         self.frozen = False
+        # Traced copies of the networks for evaluation mode (`trace_networks`); a plain dict,
+        # so they are not submodules and never enter a state_dict.
+        self._graphs: dict[str, torch.jit.ScriptModule] = {}
         if config.frozen_weights is not None:
             self.load_frozen(config.frozen_weights)
 
@@ -60,9 +64,33 @@ class ImageEncoder(nn.Module):
 
     def train(self, mode: bool = True) -> ImageEncoder:
         super().train(mode)
+        if mode:
+            self._graphs = {}  # their weights are about to change
         if self.frozen:
             self.networks.eval()
         return self
+
+    def trace_networks(self) -> bool:
+        """Trace each network, frozen at its current weights, into a graph that `forward`
+        uses from now on in evaluation mode: the same features with less per-layer Python
+        cost, which matters at batch 1 (a robot's step). Switching to training mode drops
+        the graphs. False, and the eager networks serve, where tracing fails."""
+        weight = next(self.networks.parameters())
+        height, width = self.config.image_size
+        side = self.config.crop
+        shape = (1, 3, side or height, side or width)
+        example = torch.rand(shape, dtype=weight.dtype, device=weight.device)
+        try:
+            with torch.inference_mode():
+                graphs = {
+                    key: compile_for_inference(network, (example,), optimize=False)
+                    for key, network in self.networks.items()
+                }
+        except (RuntimeError, TypeError, ValueError):
+            return False
+        self.eval()
+        self._graphs = graphs
+        return True
 
     def forward(
         self, images: Mapping[str, torch.Tensor], generator: torch.Generator | None = None
@@ -83,15 +111,20 @@ class ImageEncoder(nn.Module):
             flat = batch.to(weight.device).reshape(-1, *batch.shape[-3:])
             cropped = self._cropped(flat, generator)
             pixels.append(cropped.permute(0, 3, 1, 2).to(weight.dtype).div_(255.0))
+        run = self._runner
         if self.config.shared:  # every camera in one pass: (cameras * N, F) -> (N, cameras * F)
-            features = self.networks[SHARED](torch.cat(pixels))
+            features = run(SHARED)(torch.cat(pixels))
             features = features.reshape(len(pixels), -1, self.config.feature_dim).transpose(0, 1)
         else:
             features = torch.cat(
-                [self.networks[c](x) for c, x in zip(self.camera_names, pixels, strict=True)],
-                dim=-1,
+                [run(c)(x) for c, x in zip(self.camera_names, pixels, strict=True)], dim=-1
             )
         return features.reshape(*lead, self.output_dim)
+
+    def _runner(self, key: str) -> nn.Module | torch.jit.ScriptModule:
+        """The network under `key`, or its traced graph in evaluation mode."""
+        graph = None if self.training else self._graphs.get(key)
+        return graph if graph is not None else self.networks[key]
 
     def _checked(self, images: Mapping[str, torch.Tensor], camera: str) -> torch.Tensor:
         if camera not in images:
