@@ -85,6 +85,13 @@ def test_subgoal_goals_on_data_without_named_sub_goals_are_refused_before_traini
     assert "goal source 'subgoal' needs data of an environment with named sub-goals" in line
 
 
+def test_scene_goals_on_data_of_an_environment_without_scene_goals_are_refused(
+    cli, in_tmp: Path, tiny_data: Path, tiny_config: Path
+) -> None:
+    line = _refused_goal_training(cli, tiny_data, tiny_config, "--goal-source", "scene")
+    assert "goal source 'scene' needs data of an environment that builds its goals" in line
+
+
 @pytest.fixture
 def pusht_goal_run(
     cli, in_tmp: Path, pusht_subset: Path, tiny_config: Path, monkeypatch: pytest.MonkeyPatch
@@ -255,6 +262,12 @@ def test_blockpush_goals_are_built_from_each_episodes_scene(
     again = cli("eval", *run, "--goals", folder / "goals.json")
     assert again.code == 0, again.stderr
     assert json.loads(again.stdout)["goal_success_rate"] == metrics["goal_success_rate"]
+    # Trained on the goals evaluation builds: each demo's scene and fulfilled command.
+    scene = ["--run", "runs/bp-scene", "--goal-window", "2", "--goal-source", "scene"]
+    assert cli("train", *args[:2], *args[4:], *scene).code == 0
+    manifest = json.loads(Path("runs/bp-scene/policy/manifest.json").read_text())
+    assert manifest["goal"] == {"window": 2, "source": "scene"}
+    assert cli("eval", "--run", "runs/bp-scene", *run[2:], "--goals", "random").code == 0
 
 
 def test_ablate_compares_conditional_methods_on_the_same_goals(

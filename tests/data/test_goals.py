@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -10,8 +12,10 @@ from vqbet_cli.config import GoalConfig
 from vqbet_cli.data.demonstrations import step_windows
 from vqbet_cli.data.goals import (
     GoalSampler,
+    check_goal_source,
     final_goal_indices,
     future_goal_indices,
+    scene_goal_observations,
     subgoal_goal_indices,
     subgoals_reached,
 )
@@ -106,3 +110,51 @@ def test_the_sampler_is_seeded_and_its_generator_restores(source: str) -> None:
     torch.testing.assert_close(first(rows), later)
     if source == "future":  # drawn anew per batch: some row's goal changes
         assert any(not torch.equal(first(rows), later) for _ in range(5))
+
+
+def _blockpush_store(path: Path, metas: list[dict]) -> np.ndarray:
+    """A BlockPush store of episodes of 5, 2 and 7 steps (ENDS) with `metas`; its obs."""
+    from vqbet_cli.data.store import EpisodeStore
+
+    obs = np.random.default_rng(0).normal(size=(int(ENDS[-1]), 16)).astype(np.float32)
+    with EpisodeStore.create(path, env="blockpush", fps=10, obs_keys=["obs"]) as store:
+        for episode, meta in enumerate(metas):
+            steps = np.equal(EPISODE_OF, episode)
+            actions = np.zeros((int(steps.sum()), 2), np.float32)
+            store.append_episode({"obs": obs[steps], "action": actions}, meta)
+    return obs
+
+
+def test_scene_goals_are_built_as_evaluation_builds_them_and_failed_demos_keep_their_end(
+    tmp_path: Path,
+) -> None:
+    from vqbet_cli.envs.blockpush.goals import GOALS, scene_goal
+
+    metas = [
+        {"env_mode": 2, "success": True},
+        {"env_mode": 0, "success": False},  # placed no block into its target: no command
+        {"env_mode": 1, "success": True},
+    ]
+    obs = _blockpush_store(tmp_path / "b.zarr", metas)
+    goals = scene_goal_observations(tmp_path / "b.zarr", "blockpush", obs, ENDS, 2)
+    assert goals.shape == (3, 2, 16) and goals.dtype == np.float32
+    for episode, start in ((0, 0), (2, 7)):
+        command = GOALS.command({}, metas[episode])
+        np.testing.assert_array_equal(goals[episode], scene_goal(obs[start], command, 2))
+    np.testing.assert_array_equal(goals[1], obs[5:7])  # the failed demo's last steps
+    # The sampler indexes them after the data's steps, one goal per episode.
+    windows = step_windows(ENDS, np.arange(3))
+    sampler = GoalSampler(ENDS, windows, GoalConfig(2, "scene"), seed=0, scene=goals)
+    table = np.concatenate([obs, sampler.extra_obs])
+    rows = torch.arange(len(windows))
+    np.testing.assert_array_equal(table[sampler(rows).numpy()], goals[windows[:, 0]])
+
+
+def test_scene_goals_need_an_environment_that_builds_goals_from_its_scene() -> None:
+    check_goal_source("scene", "blockpush")
+    check_goal_source("final", "pusht")
+    for env in ("pusht", "kitchen", None):
+        with pytest.raises(UsageError, match="goal source 'scene' needs data of an environment"):
+            check_goal_source("scene", env)
+    with pytest.raises(ValueError, match="scene goals need"):
+        GoalSampler(ENDS, step_windows(ENDS, np.arange(3)), GoalConfig(2, "scene"), seed=0)

@@ -45,7 +45,9 @@ those cameras (PushT: pusht-image).
 window (the paper's conditional formulation; config section `goal`). Training takes each
 window's goal from its own episode: its last G steps (--goal-source final, the paper's), a
 segment after the window (--goal-source future), or the steps where the episode next
-reaches a named sub-goal (--goal-source subgoal: Kitchen's tasks). With --eval-every, the
+reaches a named sub-goal (--goal-source subgoal: Kitchen's tasks); where the environment
+builds commanded goals from the scene (BlockPush), --goal-source scene trains on the goal it
+would build for each episode's start and the command the episode fulfilled. With --eval-every, the
 evaluations command goals drawn from the run's held-out episodes (as `vqbet eval --goals
 random`).
 
@@ -99,7 +101,8 @@ def train(
     goal_source: str = typer.Option(
         None,
         "--goal-source",
-        help="Training goals by hindsight: final (the episode's last steps), future or subgoal.",
+        help="Training goals by hindsight: final (the episode's last steps), future, subgoal or"
+        " scene.",
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
@@ -196,11 +199,12 @@ def run_stages(
     tokenizer_stage = stage in ("vq", "all") and chosen.needs_tokenizer
     if stage in ("gpt", "all") and cfg.train.eval_every:
         _check_eval_env(cfg)  # refused before the tokenizer trains
-    if stage in ("gpt", "all") and cfg.goal.conditioned and cfg.goal.source == "subgoal":
-        from vqbet_cli.data.goals import subgoal_marker
+    if stage in ("gpt", "all") and cfg.goal.conditioned:
+        from vqbet_cli.data.goals import check_goal_source
         from vqbet_cli.data.store import EpisodeStore
 
-        subgoal_marker(EpisodeStore.open(cfg.data).env)  # refused before the tokenizer trains
+        # Refused before the tokenizer trains.
+        check_goal_source(cfg.goal.source, EpisodeStore.open(cfg.data).env)
     if stage in ("gpt", "all"):
         from vqbet_cli.device import resolve_device
         from vqbet_cli.train.precision import check_precision

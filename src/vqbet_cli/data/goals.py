@@ -5,12 +5,17 @@ training they come from the window's own episode: its last g steps (`final`), a 
 ending at a step drawn uniformly after the window's last step (`future`), or the segment
 ending where the episode next reaches one of its environment's named sub-goals after the
 window (`subgoal`: Kitchen's tasks). All are index arithmetic on (episode, step) rows, like
-data/windows.py; a goal never crosses into another episode.
+data/windows.py; a goal never crosses into another episode. Where the environment builds
+its commanded goals from the scene (`GoalTask.scene_goal`: BlockPush), `scene` gives each
+episode the goal evaluation would build for it: its first observation and the command it
+fulfilled; an episode that fulfilled none keeps its final steps.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -87,6 +92,14 @@ def subgoal_marker(env: str | None) -> Callable[[np.ndarray], np.ndarray]:
     return marker
 
 
+def check_goal_source(source: str, env: str | None) -> None:
+    """Refuse, in one line, a goal source that the data's environment cannot give."""
+    if source == "subgoal":
+        subgoal_marker(env)
+    elif source == "scene":
+        scene_task(env)
+
+
 def subgoals_reached(env: str | None, obs: np.ndarray, episode_ends: np.ndarray) -> np.ndarray:
     """Per global step: whether its episode reaches one of the environment's named
     sub-goals there, marked episode by episode."""
@@ -98,10 +111,74 @@ def subgoals_reached(env: str | None, obs: np.ndarray, episode_ends: np.ndarray)
     return reached
 
 
+def episode_commands(
+    path: Path | str, env: str, task: Any, episodes: Sequence[int] | None = None
+) -> dict[int, dict[str, Any]]:
+    """{episode: the command it fulfilled} for the episodes of the store at `path` (of
+    `episodes`, default all) that fulfilled one of `env`'s GoalTask `task` (a Kitchen demo
+    that did four tasks, a BlockPush demo that placed both blocks)."""
+    from vqbet_cli.data.store import EpisodeStore
+    from vqbet_cli.errors import DataError
+
+    store = EpisodeStore.open(path)
+    missing = [key for key in task.keys if key not in store.keys]
+    if missing:
+        raise DataError(f"{path}: no key {', '.join(missing)} to draw {env} goals from")
+    absent = [name for name in task.meta_keys if name not in store.meta_keys]
+    if absent:
+        raise DataError(f"{path}: no episode metadata {', '.join(absent)} to draw {env} goals from")
+    meta = {name: store.meta(name) for name in task.meta_keys}
+    # Each key read once, whole, and sliced per episode (not one read per episode).
+    columns = {key: store.read(key) for key in task.keys}
+    pool = range(store.n_episodes) if episodes is None else [int(e) for e in episodes]
+    commands = {}
+    for episode in pool:
+        steps = store.episode_slice(episode)
+        arrays = {key: value[steps] for key, value in columns.items()}
+        fulfilled = task.command(arrays, {name: meta[name][episode] for name in meta})
+        if fulfilled is not None:
+            commands[episode] = fulfilled
+    return commands
+
+
+def scene_task(env: str | None) -> Any:
+    """The data's environment's GoalTask where it builds goals from the scene; a UsageError
+    where it does not."""
+    from vqbet_cli.envs.registry import get_spec
+    from vqbet_cli.errors import UsageError
+
+    spec = get_spec(env) if env else None
+    task = spec.goals if spec is not None else None
+    if task is None or task.scene_goal is None:
+        raise UsageError(
+            "goal source 'scene' needs data of an environment that builds its goals from the"
+            f" scene (blockpush); this data's environment is {env or 'not recorded'}"
+        )
+    return task
+
+
+def scene_goal_observations(
+    path: Path | str, env: str | None, obs: np.ndarray, episode_ends: np.ndarray, window: int
+) -> np.ndarray:
+    """(E, window, O): each episode's goal as evaluation builds a commanded one (its first
+    observation with the command it fulfilled, `GoalTask.scene_goal`), or its last
+    `window` steps where it fulfilled none (a failed demo)."""
+    task = scene_task(env)
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    first = episode_starts(ends)
+    episodes = np.stack([np.arange(len(ends)), np.zeros(len(ends), np.int64)], axis=1)
+    goals = np.asarray(obs, dtype=np.float32)[final_goal_indices(ends, episodes, window)]
+    for episode, command in episode_commands(path, str(env), task).items():
+        goals[episode] = task.scene_goal(obs[first[episode]], command, window)
+    return goals
+
+
 class GoalSampler:
     """The goal indices (B, g) of training rows, drawn per batch for `future` goals from a
-    generator that is checkpointed with the run (resumed training draws the same). `final`
-    and `subgoal` goals are fixed per row; `subgoal` needs `reached` (subgoals_reached)."""
+    generator that is checkpointed with the run (resumed training draws the same). `final`,
+    `subgoal` and `scene` goals are fixed per row; `subgoal` needs `reached`
+    (subgoals_reached), `scene` the episodes' goals (scene_goal_observations), which are
+    not steps of the data: their rows are `extra_obs`, indexed after the data's steps."""
 
     def __init__(
         self,
@@ -110,11 +187,22 @@ class GoalSampler:
         goal: GoalConfig,
         seed: int,
         reached: np.ndarray | None = None,
+        scene: np.ndarray | None = None,
     ) -> None:
         self.episode_ends, self.windows, self.goal = episode_ends, windows, goal
         self.generator = torch.Generator().manual_seed(seed)
+        self.extra_obs: np.ndarray | None = None
         fixed = None
-        if goal.source == "final":
+        if goal.source == "scene":
+            if scene is None:
+                raise ValueError("scene goals need each episode's goal observations")
+            n_steps = int(np.asarray(episode_ends)[-1])
+            episode = np.asarray(windows)[:, 0, None]
+            fixed = n_steps + episode * goal.window + np.arange(goal.window)[None, :]
+            self.extra_obs = np.ascontiguousarray(scene, dtype=np.float32).reshape(
+                -1, scene.shape[-1]
+            )
+        elif goal.source == "final":
             fixed = final_goal_indices(episode_ends, windows, goal.window)
         elif goal.source == "subgoal":
             if reached is None:

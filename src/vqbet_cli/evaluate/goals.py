@@ -98,29 +98,15 @@ def draw_goals(
     """One goal per evaluation seed, each from an episode of `data` (of `episodes`, default
     all) chosen by that seed alone."""
     from vqbet_cli.data.demonstrations import role_key
+    from vqbet_cli.data.goals import episode_commands
     from vqbet_cli.data.store import EpisodeStore
 
     task = goal_task(env)
     store = EpisodeStore.open(data)
     obs_key = role_key(store, "obs", "obs")
-    missing = [key for key in task.keys if key not in store.keys]
-    if missing:
-        raise DataError(f"{data}: no key {', '.join(missing)} to draw {env} goals from")
-    absent = [name for name in task.meta_keys if name not in store.meta_keys]
-    if absent:
-        raise DataError(f"{data}: no episode metadata {', '.join(absent)} to draw {env} goals from")
-    meta = {name: store.meta(name) for name in task.meta_keys}
-    # Each key read once, whole, and sliced per episode (not one read per episode).
-    columns = {key: store.read(key) for key in task.keys}
     pool = np.arange(store.n_episodes) if episodes is None else np.asarray(episodes, np.int64)
     # The episodes that fulfilled a command (a Kitchen demo that did 4 tasks), with it.
-    commands = {}
-    for episode in pool.tolist():
-        steps = store.episode_slice(episode)
-        arrays = {key: value[steps] for key, value in columns.items()}
-        fulfilled = task.command(arrays, {name: meta[name][episode] for name in meta})
-        if fulfilled is not None:
-            commands[episode] = fulfilled
+    commands = episode_commands(data, env, task, pool.tolist())
     if not commands:
         raise DataError(f"{data}: none of its {len(pool)} episodes gives a {env} goal")
     candidates = list(commands)

@@ -37,7 +37,7 @@ from vqbet_cli.data.demonstrations import (
     tokenizer_chunks,
     tokenizer_split,
 )
-from vqbet_cli.data.goals import GoalSampler, subgoals_reached
+from vqbet_cli.data.goals import GoalSampler, scene_goal_observations, subgoals_reached
 from vqbet_cli.device import resolve_device
 from vqbet_cli.errors import DataError
 from vqbet_cli.models.methods import FitData, Method, build_model, get_method
@@ -255,7 +255,14 @@ def train_policy(
             if cfg.goal.source == "subgoal"
             else None
         )
-        goals = GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2, reached)
+        scene = (
+            scene_goal_observations(
+                demos.path, demos.env, demos.obs, demos.episode_ends, cfg.goal.window
+            )
+            if cfg.goal.source == "scene"
+            else None
+        )
+        goals = GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2, reached, scene)
     observations = window_observations(demos, obs_idx, dev, goals)
     sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
@@ -376,6 +383,8 @@ def window_observations(
     memory; the encoder converts the ones a batch uses)."""
     obs_t = torch.from_numpy(demos.obs).to(device)
     obs_idx_t = torch.from_numpy(obs_idx).to(device)
+    if goals is not None and goals.extra_obs is not None:  # goals that are not data steps
+        obs_t = torch.cat([obs_t, torch.from_numpy(goals.extra_obs).to(device)])
     if goals is not None:
         return lambda rows: obs_t[torch.cat([goals(rows).to(device), obs_idx_t[rows]], dim=1)]
     if not demos.frames:
