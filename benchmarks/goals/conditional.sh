@@ -5,6 +5,8 @@
 # the goal score; the chosen one (STEP) reported on seeds 100000...
 #   benchmarks/goals/conditional.sh blockpush|pusht            # train, then the sweep
 #   STEP=N benchmarks/goals/conditional.sh blockpush|pusht     # ... and the report
+# GOAL_SOURCE=scene (with RUN=runs/bp-goal-scene) trains on the goals evaluation builds from
+# each demo's scene instead of the config's source (final).
 set -euo pipefail
 
 # Train the run, or continue it: a stopped policy stage resumes from its last checkpoint.
@@ -14,10 +16,17 @@ train() {
     return
   elif compgen -G "$run/policy/checkpoints/step_*" >/dev/null; then
     vqbet train --stage gpt --run "$run" --device cpu --resume
-  elif [[ -e $run/tokenizer/manifest.json ]]; then
-    vqbet train --stage gpt --run "$run" --config "$config" --device cpu
+    return
+  fi
+  local source=()
+  if [[ -n ${GOAL_SOURCE:-} ]]; then
+    source=(--goal-source "$GOAL_SOURCE")
+  fi
+  if [[ -e $run/tokenizer/manifest.json ]]; then
+    vqbet train --stage gpt --run "$run" --config "$config" --device cpu "${source[@]}"
   else
-    vqbet train --stage all --data "$data" --run "$run" --config "$config" --device cpu
+    vqbet train --stage all --data "$data" --run "$run" --config "$config" --device cpu \
+      "${source[@]}"
   fi
 }
 
