@@ -23,7 +23,7 @@ OFFSET_CODES = ("sampled", "true")
 PRECISIONS = ("fp32", "bf16")  # of policy training
 DIFFUSION_BACKBONES = ("conv", "transformer")
 # Where a training window's goal comes from, by hindsight (see GoalConfig).
-GOAL_SOURCES = ("final", "future", "subgoal", "scene")
+GOAL_SOURCES = ("final", "future", "subgoal", "sequence", "scene")
 DIFFUSION_SCHEDULERS = ("ddim", "ddpm")
 BETA_SCHEDULES = ("squaredcos", "linear")  # of the diffusion noise
 
@@ -352,7 +352,9 @@ class GoalConfig:
     `future`, a segment ending at a step drawn uniformly after the window's last step
     (every goal observation lies in that future), or `subgoal`, the segment ending where
     the episode next reaches one of its environment's named sub-goals (Kitchen: a task
-    done), its last steps where none is left, or `scene`, where the environment builds its
+    done), its last steps where none is left, `sequence`, the steps where the episode first
+    reached each of its sub-goals, in that order (which tasks, and in which order), or
+    `scene`, where the environment builds its
     commanded goals from each scene (BlockPush), the goal it would build for the episode's
     first observation and the command the episode fulfilled. At evaluation a goal is
     commanded.

@@ -30,6 +30,15 @@ def test_train_goal_window_records_the_goal_spec(goal_run: Path) -> None:
     assert "goal:\n  window: 2\n  source: final\n" in (goal_run / "config.yaml").read_text()
 
 
+def test_a_checkpoint_of_a_goal_run_knows_how_its_goals_were_taken(goal_run: Path) -> None:
+    from vqbet_cli.artifacts.loader import load_policy
+
+    (latest, *_) = sorted((goal_run / "policy" / "checkpoints").glob("step_*"), reverse=True)
+    policy = load_policy(goal_run, checkpoint=int(latest.name.removeprefix("step_")))
+    assert policy.info["goal"] == {"window": 2, "source": "final"}
+    assert policy.goal_source == "final" and policy.goal_window == 2
+
+
 @pytest.mark.parametrize(
     "command, says",
     [

@@ -13,9 +13,12 @@ from vqbet_cli.data.demonstrations import step_windows
 from vqbet_cli.data.goals import (
     GoalSampler,
     check_goal_source,
+    commanded_observations,
+    episode_sequence_indices,
     final_goal_indices,
     future_goal_indices,
     scene_goal_observations,
+    sequence_goal_indices,
     subgoal_goal_indices,
     subgoals_reached,
 )
@@ -94,7 +97,48 @@ def test_sub_goals_are_marked_episode_by_episode_by_the_environment() -> None:
         subgoals_reached(None, obs, ENDS)
 
 
-@pytest.mark.parametrize("source", ["final", "future", "subgoal"])
+def test_sequence_goals_hold_the_episodes_sub_goal_steps_in_order_spread_over_the_slots() -> None:
+    per_episode = episode_sequence_indices(ENDS, 5, REACHED)
+    np.testing.assert_array_equal(per_episode[0], [2, 2, 2, 2, 2])  # one sub-goal: all slots
+    np.testing.assert_array_equal(per_episode[1], [5, 5, 5, 5, 6])  # none: its last steps
+    np.testing.assert_array_equal(per_episode[2], [9, 9, 9, 12, 12])  # two, in order
+    # Four sub-goals over ten slots: each appears, the earlier ones first.
+    four = np.isin(np.arange(14), [7, 8, 10, 13])
+    assert episode_sequence_indices(ENDS, 10, four)[2].tolist() == [
+        7,
+        7,
+        7,
+        8,
+        8,
+        10,
+        10,
+        10,
+        13,
+        13,
+    ]
+    # Every window of an episode gets that episode's sequence, whatever its step.
+    windows = step_windows(ENDS, np.arange(3))
+    goals = sequence_goal_indices(ENDS, windows, 5, REACHED)
+    np.testing.assert_array_equal(goals, per_episode[windows[:, 0]])
+
+
+def test_a_commanded_sequence_goal_is_built_from_a_kitchen_demo_as_training_built_it() -> None:
+    from vqbet_cli.envs.kitchen.env import task_definitions
+
+    indices, targets, _ = task_definitions()
+    states = np.random.default_rng(1).normal(0, 0.01, (8, 30)).astype(np.float32)
+    states[3:, indices["kettle"]] = targets["kettle"]  # first done at step 3
+    states[6:, indices["microwave"]] = targets["microwave"]  # then at step 6
+    sequence = commanded_observations(states, 4, "sequence", "kitchen")
+    np.testing.assert_array_equal(sequence, states[[3, 3, 6, 6]])
+    reached = subgoals_reached("kitchen", states, np.array([8]))
+    np.testing.assert_array_equal(states[episode_sequence_indices([8], 4, reached)[0]], sequence)
+    np.testing.assert_array_equal(commanded_observations(states, 2), states[6:])  # final
+    with pytest.raises(UsageError, match="goal source 'sequence' needs data of an environment"):
+        check_goal_source("sequence", "pusht")
+
+
+@pytest.mark.parametrize("source", ["final", "future", "subgoal", "sequence"])
 def test_the_sampler_is_seeded_and_its_generator_restores(source: str) -> None:
     windows = step_windows(ENDS, np.arange(3))
     rows = torch.arange(14)

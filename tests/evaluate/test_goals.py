@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vqbet_cli.data.goals import commanded_observations
 from vqbet_cli.data.store import EpisodeStore
 from vqbet_cli.errors import DataError, UsageError
-from vqbet_cli.evaluate.goals import draw_goals, final_observations, read_goals, write_goals
+from vqbet_cli.evaluate.goals import draw_goals, read_goals, write_goals
 
 
 def make_goal_store(path: Path, episodes: int = 5) -> Path:
@@ -33,8 +34,8 @@ def make_goal_store(path: Path, episodes: int = 5) -> Path:
 
 def test_final_observations_pad_a_short_episode_at_its_start() -> None:
     obs = np.arange(6, dtype=np.float32).reshape(3, 2)
-    np.testing.assert_array_equal(final_observations(obs, 2), obs[1:])
-    np.testing.assert_array_equal(final_observations(obs, 4), obs[[0, 0, 1, 2]])
+    np.testing.assert_array_equal(commanded_observations(obs, 2), obs[1:])
+    np.testing.assert_array_equal(commanded_observations(obs, 4), obs[[0, 0, 1, 2]])
 
 
 def test_each_seed_draws_its_own_episode_whatever_the_other_seeds(tmp_path: Path) -> None:
@@ -128,6 +129,29 @@ def test_kitchen_goals_come_only_from_demos_that_did_four_tasks(tmp_path: Path) 
         assert goal.observations.shape == (3, 30)
     with pytest.raises(DataError, match="none of its 1 episodes gives a kitchen goal"):
         draw_goals(path, "kitchen", 3, [0], episodes=[1])
+
+
+def test_a_sequence_policy_is_commanded_the_drawn_demos_sub_goal_steps_in_order(
+    tmp_path: Path,
+) -> None:
+    from vqbet_cli.envs.kitchen.env import ORDERS, TASKS, task_definitions
+
+    indices, targets, _ = task_definitions()
+    order = ["kettle", "microwave", "light switch", "top burner"]
+    obs = np.zeros((9, 30), dtype=np.float32)
+    for step, task in zip((2, 4, 6, 8), order, strict=True):
+        obs[step:, indices[task]] = targets[task]
+    path = tmp_path / "k.zarr"
+    with EpisodeStore.create(path, env="kitchen", fps=12.5, obs_keys=["obs"]) as store:
+        mode = ORDERS.index(tuple(TASKS.index(t) for t in order))
+        store.append_episode(
+            {"obs": obs, "action": np.zeros((9, 9), np.float32)}, {"env_mode": mode}
+        )
+    (sequence,) = draw_goals(path, "kitchen", 8, [0], source="sequence")
+    assert sequence.command == {"tasks": order}
+    np.testing.assert_array_equal(sequence.observations, obs[[2, 2, 4, 4, 6, 6, 8, 8]])
+    (final,) = draw_goals(path, "kitchen", 8, [0])
+    np.testing.assert_array_equal(final.observations, obs[1:])
 
 
 def test_a_scene_goal_is_built_from_the_episodes_first_observation() -> None:

@@ -1,9 +1,11 @@
 # The recipe of the coming zoo:kitchen-goal (see make.sh): zoo:kitchen's (the Kitchen recipe,
-# src/vqbet_cli/recipes/kitchen.yaml) conditioned on a goal, as the paper's conditional
-# Kitchen: the goal is the last 10 observations of a demonstration (goal window 10, the
-# paper's), taken from each training window's own episode. Evaluations during training
-# command goals drawn from the held-out episodes and keep the best by the tasks done in the
-# commanded order (goal_tasks_mean).
+# src/vqbet_cli/recipes/kitchen.yaml) conditioned on a goal of 10 observations (the paper's
+# window), taken from each training window's own episode. The paper's goal is the last 10
+# observations; here it is the kitchen just after each of the demo's four tasks, in order
+# (source `sequence`, docs/goals.md), because the expert's demos do their tasks in every
+# order and a final state does not say which order was commanded. Evaluations during
+# training command goals built the same way from the held-out episodes and keep the best by
+# the tasks done in the commanded order (goal_tasks_mean).
 tokenizer:
   chunk: 1
   layers: 2
@@ -24,7 +26,7 @@ policy:
   offset_codes: "true"
 goal:
   window: 10
-  source: final
+  source: sequence
 train:
   steps: 10000
   batch_size: 256

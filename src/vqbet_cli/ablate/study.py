@@ -299,7 +299,9 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
         from vqbet_cli.evaluate.goals import goal_metric, held_out_goals
 
         seeds = list(range(study.eval_seed, study.eval_seed + study.episodes))
-        goals, where = held_out_goals(study.base, env, policy.goal_window, seeds)
+        goals, where = held_out_goals(
+            study.base, env, policy.goal_window, seeds, source=policy.goal_source
+        )
         options = dataclasses.replace(options, goals=tuple(goals), goals_from=where)
         metric = goal_metric(env)
         names = (metric, *[name for name in names if name != metric])

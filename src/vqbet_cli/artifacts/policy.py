@@ -188,6 +188,8 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
     else:
         action_dim = int(tensors[f"{inner}action_normalizer.mean"].shape[0])
         info["method"] = method.name
+    if cfg.goal.conditioned:  # as a finished policy's manifest records it
+        info["goal"] = to_dict(cfg.goal)
     mcfg = method.config(cfg)
     model = build_model(
         method, mcfg, cfg.observation, obs_dim, action_dim, None, tok, cfg.goal.window

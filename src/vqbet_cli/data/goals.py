@@ -4,7 +4,9 @@ A goal-conditioned policy reads g goal observations before its window (GoalConfi
 training they come from the window's own episode: its last g steps (`final`), a segment
 ending at a step drawn uniformly after the window's last step (`future`), or the segment
 ending where the episode next reaches one of its environment's named sub-goals after the
-window (`subgoal`: Kitchen's tasks). All are index arithmetic on (episode, step) rows, like
+window (`subgoal`: Kitchen's tasks), or the steps where the episode first reached each of
+its sub-goals, in that order (`sequence`: a goal that says which tasks and in which order;
+a final state says which only). All are index arithmetic on (episode, step) rows, like
 data/windows.py; a goal never crosses into another episode. Where the environment builds
 its commanded goals from the scene (`GoalTask.scene_goal`: BlockPush), `scene` gives each
 episode the goal evaluation would build for it: its first observation and the command it
@@ -76,9 +78,52 @@ def subgoal_goal_indices(
     return np.maximum(offsets, lowest[:, None])
 
 
-def subgoal_marker(env: str | None) -> Callable[[np.ndarray], np.ndarray]:
+def episode_sequence_indices(
+    episode_ends: np.ndarray, window: int, reached: np.ndarray
+) -> np.ndarray:
+    """Global indices (E, g) of each episode's sequence goal: the m steps where `reached`
+    marks a sub-goal, in order, spread over the g slots (slot j holds the (j * m // g)-th,
+    so with m <= g each appears, the first ones first); the episode's last g steps (as
+    `final`) where it marks none."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    marked = np.asarray(reached, dtype=bool)
+    slots = np.arange(window)
+    goals = np.empty((len(ends), window), dtype=np.int64)
+    for episode, (start, end) in enumerate(zip(episode_starts(ends), ends, strict=True)):
+        steps = start + np.flatnonzero(marked[start:end])
+        if len(steps):
+            goals[episode] = steps[slots * len(steps) // window]
+        else:
+            goals[episode] = start + np.maximum(end - start - window + slots, 0)
+    return goals
+
+
+def sequence_goal_indices(
+    episode_ends: np.ndarray, windows: np.ndarray, window: int, reached: np.ndarray
+) -> np.ndarray:
+    """Global indices (N, g) of each row's episode's sequence goal (episode_sequence_indices)."""
+    return episode_sequence_indices(episode_ends, window, reached)[np.asarray(windows)[:, 0]]
+
+
+def commanded_observations(
+    obs: np.ndarray, window: int, source: str = "final", env: str | None = None
+) -> np.ndarray:
+    """The goal (window, O) one episode's observations (T, O) give, built as a policy
+    trained on `source` goals takes them: its sub-goal steps in order for `sequence`
+    (`env` names the marker), its last steps otherwise (the first repeated where the
+    episode is shorter)."""
+    obs = np.asarray(obs, dtype=np.float32)
+    ends = np.array([len(obs)])
+    if source == "sequence":
+        index = episode_sequence_indices(ends, window, subgoals_reached(env, obs, ends))[0]
+    else:
+        index = final_goal_indices(ends, np.zeros((1, 2), np.int64), window)[0]
+    return obs[index]
+
+
+def subgoal_marker(env: str | None, source: str = "subgoal") -> Callable[[np.ndarray], np.ndarray]:
     """The data's environment's sub-goal marker (GoalTask.subgoals); a UsageError where it
-    names none."""
+    names none (`source`: the goal source that needs it, for the message)."""
     from vqbet_cli.envs.registry import get_spec
     from vqbet_cli.errors import UsageError
 
@@ -86,7 +131,7 @@ def subgoal_marker(env: str | None) -> Callable[[np.ndarray], np.ndarray]:
     marker = spec.goals.subgoals if spec is not None and spec.goals is not None else None
     if marker is None:
         raise UsageError(
-            "goal source 'subgoal' needs data of an environment with named sub-goals "
+            f"goal source '{source}' needs data of an environment with named sub-goals "
             f"(kitchen's tasks); this data's environment is {env or 'not recorded'}"
         )
     return marker
@@ -94,8 +139,8 @@ def subgoal_marker(env: str | None) -> Callable[[np.ndarray], np.ndarray]:
 
 def check_goal_source(source: str, env: str | None) -> None:
     """Refuse, in one line, a goal source that the data's environment cannot give."""
-    if source == "subgoal":
-        subgoal_marker(env)
+    if source in ("subgoal", "sequence"):
+        subgoal_marker(env, source)
     elif source == "scene":
         scene_task(env)
 
@@ -176,9 +221,10 @@ def scene_goal_observations(
 class GoalSampler:
     """The goal indices (B, g) of training rows, drawn per batch for `future` goals from a
     generator that is checkpointed with the run (resumed training draws the same). `final`,
-    `subgoal` and `scene` goals are fixed per row; `subgoal` needs `reached`
-    (subgoals_reached), `scene` the episodes' goals (scene_goal_observations), which are
-    not steps of the data: their rows are `extra_obs`, indexed after the data's steps."""
+    `subgoal`, `sequence` and `scene` goals are fixed per row; `subgoal` and `sequence`
+    need `reached` (subgoals_reached), `scene` the episodes' goals
+    (scene_goal_observations), which are not steps of the data: their rows are
+    `extra_obs`, indexed after the data's steps."""
 
     def __init__(
         self,
@@ -204,10 +250,11 @@ class GoalSampler:
             )
         elif goal.source == "final":
             fixed = final_goal_indices(episode_ends, windows, goal.window)
-        elif goal.source == "subgoal":
+        elif goal.source in ("subgoal", "sequence"):
             if reached is None:
-                raise ValueError("subgoal goals need the steps where sub-goals are reached")
-            fixed = subgoal_goal_indices(episode_ends, windows, goal.window, reached)
+                raise ValueError(f"{goal.source} goals need the steps where sub-goals are reached")
+            indices = subgoal_goal_indices if goal.source == "subgoal" else sequence_goal_indices
+            fixed = indices(episode_ends, windows, goal.window, reached)
         self._fixed = None if fixed is None else torch.from_numpy(fixed)
 
     def __call__(self, rows: torch.Tensor) -> torch.Tensor:

@@ -1,11 +1,12 @@
 """Commanded goals for evaluating goal-conditioned policies (`vqbet eval --goals`).
 
 A goal is drawn from an episode of a store: the policy is given the episode's last g
-observations (as `final` training goals are), and the environment the command that episode
-fulfilled (its `EnvSpec.goals`, e.g. PushT's final block pose). Evaluation episode seed s
-always draws the same episode, whatever the batch or the other seeds: every method
-evaluated on the same seeds and data sees the same goals. A goal set is written as JSON
-beside the evaluation, and a goals file in that form commands exactly those goals again.
+observations (as `final` training goals are; a policy trained on `sequence` goals, its
+sub-goal steps in order), and the environment the command that episode fulfilled (its
+`EnvSpec.goals`, e.g. PushT's final block pose). Evaluation episode seed s always draws the
+same episode, whatever the batch or the other seeds: every method evaluated on the same
+seeds and data sees the same goals. A goal set is written as JSON beside the evaluation,
+and a goals file in that form commands exactly those goals again.
 """
 
 from __future__ import annotations
@@ -79,26 +80,20 @@ def goal_metric(env: str) -> str:
     return task.main_metric if task is not None and task.main_metric else spec.main_metric
 
 
-def final_observations(obs: np.ndarray, window: int) -> np.ndarray:
-    """An episode's last `window` observations (T, O) -> (window, O), taken as `final`
-    training goals are (data/goals.py: the first repeated where the episode is shorter)."""
-    from vqbet_cli.data.goals import final_goal_indices
-
-    index = final_goal_indices(np.array([len(obs)]), np.zeros((1, 2), np.int64), window)[0]
-    return np.asarray(obs, dtype=np.float32)[index]
-
-
 def draw_goals(
     data: Path | str,
     env: str,
     window: int,
     seeds: Sequence[int],
     episodes: Sequence[int] | None = None,
+    source: str = "final",
 ) -> list[CommandedGoal]:
     """One goal per evaluation seed, each from an episode of `data` (of `episodes`, default
-    all) chosen by that seed alone."""
+    all) chosen by that seed alone; its observations built as the policy's training goals
+    were (`source`: a `sequence` policy gets the episode's sub-goal steps in order, any
+    other its last steps)."""
     from vqbet_cli.data.demonstrations import role_key
-    from vqbet_cli.data.goals import episode_commands
+    from vqbet_cli.data.goals import commanded_observations, episode_commands
     from vqbet_cli.data.store import EpisodeStore
 
     task = goal_task(env)
@@ -118,7 +113,8 @@ def draw_goals(
         episode = candidates[int(pick)]
         observed = None
         if obs is not None:
-            observed = final_observations(obs[store.episode_slice(episode)], window)
+            steps = obs[store.episode_slice(episode)]
+            observed = commanded_observations(steps, window, source, env)
         goals.append(
             CommandedGoal(
                 seed=int(seed),
@@ -225,9 +221,9 @@ def commanded_goals(
     if data is not None and _is_training_data(data, policy.info):
         recorded = str(data)  # the training data found elsewhere: its held-out episodes
     elif data is not None:
-        drawn = draw_goals(data, env, policy.goal_window, seeds)
-        return drawn, _drawn_from(env, "its episodes", data)
-    return held_out_goals(root, env, policy.goal_window, seeds, recorded)
+        drawn = draw_goals(data, env, policy.goal_window, seeds, source=policy.goal_source)
+        return drawn, _drawn_from(env, "its episodes", data, policy.goal_source)
+    return held_out_goals(root, env, policy.goal_window, seeds, recorded, policy.goal_source)
 
 
 def _is_training_data(data: Path, info: dict[str, Any]) -> bool:
@@ -238,21 +234,29 @@ def _is_training_data(data: Path, info: dict[str, Any]) -> bool:
 
 
 def held_out_goals(
-    root: Path, env: str, window: int, seeds: Sequence[int], recorded: str | None = None
+    root: Path,
+    env: str,
+    window: int,
+    seeds: Sequence[int],
+    recorded: str | None = None,
+    source: str = "final",
 ) -> tuple[list[CommandedGoal], str]:
     """Goals drawn from the episodes a run (or policy folder) `root` held out of its
-    training data (all its episodes where it held none out), and a line saying so."""
+    training data (all its episodes where it held none out), built for a policy trained on
+    `source` goals, and a line saying so."""
     data = _training_data(root, recorded)
     episodes = _held_out(root, data)
-    drawn = draw_goals(data, env, window, seeds, episodes)
+    drawn = draw_goals(data, env, window, seeds, episodes, source)
     kind = f"{len(episodes)} held-out episodes" if episodes is not None else "its episodes"
-    return drawn, _drawn_from(env, kind, data)
+    return drawn, _drawn_from(env, kind, data, source)
 
 
-def _drawn_from(env: str, episodes: str, data: Any) -> str:
+def _drawn_from(env: str, episodes: str, data: Any, source: str = "final") -> str:
     """The line that says where random goals came from."""
     if goal_task(env).scene_goal is not None:
         return f"random: commands of {episodes} of {data} (goals built from each scene)"
+    if source == "sequence":
+        return f"random: sub-goal steps, in order, of {episodes} of {data}"
     return f"random: final observations of {episodes} of {data}"
 
 

@@ -154,6 +154,12 @@ class Policy:
     def env(self) -> str | None:
         return self.info.get("env")
 
+    @property
+    def goal_source(self) -> str:
+        """How the policy's training goals were taken (GoalConfig.source): commanded goals
+        are built the same way."""
+        return str((self.info.get("goal") or {}).get("source", "final"))
+
     def reset(self, batch_size: int = 1, keys: Sequence[int] | None = None) -> None:
         """Forget the history; the next observation starts an episode for each of B envs.
 

@@ -252,7 +252,7 @@ def train_policy(
     if cfg.goal.conditioned:
         reached = (
             subgoals_reached(demos.env, demos.obs, demos.episode_ends)
-            if cfg.goal.source == "subgoal"
+            if cfg.goal.source in ("subgoal", "sequence")
             else None
         )
         scene = (
@@ -368,7 +368,9 @@ def periodic_goals(
 
     episodes = held_out.tolist() or None
     seeds = eval_seeds(cfg.train)
-    return draw_goals(cfg.data, evaluation_env(env), cfg.goal.window, seeds, episodes)
+    return draw_goals(
+        cfg.data, evaluation_env(env), cfg.goal.window, seeds, episodes, cfg.goal.source
+    )
 
 
 def window_observations(
