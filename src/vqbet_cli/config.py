@@ -354,10 +354,9 @@ class GoalConfig:
     the episode next reaches one of its environment's named sub-goals (Kitchen: a task
     done), its last steps where none is left, `sequence`, the steps where the episode first
     reached each of its sub-goals, in that order (which tasks, and in which order), or
-    `scene`, where the environment builds its
-    commanded goals from each scene (BlockPush), the goal it would build for the episode's
-    first observation and the command the episode fulfilled. At evaluation a goal is
-    commanded.
+    `scene`, where the environment builds its commanded goals from each scene (BlockPush),
+    the goal it would build for the episode's first observation and the command the
+    episode fulfilled. At evaluation a goal is commanded.
     """
 
     window: int = 0  # g

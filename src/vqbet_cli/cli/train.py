@@ -44,12 +44,13 @@ those cameras (PushT: pusht-image).
 --goal-window G conditions the policy on a goal: G observations read as tokens before its
 window (the paper's conditional formulation; config section `goal`). Training takes each
 window's goal from its own episode: its last G steps (--goal-source final, the paper's), a
-segment after the window (--goal-source future), or the steps where the episode next
-reaches a named sub-goal (--goal-source subgoal: Kitchen's tasks); where the environment
-builds commanded goals from the scene (BlockPush), --goal-source scene trains on the goal it
-would build for each episode's start and the command the episode fulfilled. With --eval-every, the
-evaluations command goals drawn from the run's held-out episodes (as `vqbet eval --goals
-random`).
+segment after the window (--goal-source future), the steps where the episode next
+reaches a named sub-goal (--goal-source subgoal: Kitchen's tasks), or the steps where it
+first reached each sub-goal, in order (--goal-source sequence: which tasks, and in which
+order); where the environment builds commanded goals from the scene (BlockPush),
+--goal-source scene trains on the goal it would build for each episode's start and the
+command the episode fulfilled. With --eval-every, the evaluations command goals drawn from
+the run's held-out episodes (as `vqbet eval --goals random`), built as the training's were.
 
 --precision bf16 trains the policy with its matrix products in bfloat16 (autocast; weights,
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
@@ -101,8 +102,8 @@ def train(
     goal_source: str = typer.Option(
         None,
         "--goal-source",
-        help="Training goals by hindsight: final (the episode's last steps), future, subgoal or"
-        " scene.",
+        help="Training goals by hindsight: final (the episode's last steps), future, subgoal,"
+        " sequence or scene.",
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),

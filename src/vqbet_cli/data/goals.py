@@ -34,12 +34,19 @@ def _episode_bounds(episode_ends: np.ndarray, windows: np.ndarray) -> tuple[np.n
     return first[episode], (ends - first)[episode], step
 
 
-def final_goal_indices(episode_ends: np.ndarray, windows: np.ndarray, window: int) -> np.ndarray:
-    """Global indices (N, g) of the last `window` steps of each row's episode, the first
-    step repeated where the episode is shorter (the paper's o[N-g:N])."""
-    first, length, _ = _episode_bounds(episode_ends, windows)
-    offsets = length[:, None] - window + np.arange(window)[None, :]
+def episode_final_indices(episode_ends: np.ndarray, window: int) -> np.ndarray:
+    """Global indices (E, g) of each episode's last `window` steps, its first step repeated
+    where the episode is shorter (the paper's o[N-g:N])."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    first = episode_starts(ends)
+    offsets = (ends - first)[:, None] - window + np.arange(window)[None, :]
     return first[:, None] + np.maximum(offsets, 0)
+
+
+def final_goal_indices(episode_ends: np.ndarray, windows: np.ndarray, window: int) -> np.ndarray:
+    """Global indices (N, g) of the last `window` steps of each row's episode
+    (episode_final_indices)."""
+    return episode_final_indices(episode_ends, window)[np.asarray(windows)[:, 0]]
 
 
 def future_goal_indices(
@@ -88,13 +95,11 @@ def episode_sequence_indices(
     ends = np.asarray(episode_ends, dtype=np.int64)
     marked = np.asarray(reached, dtype=bool)
     slots = np.arange(window)
-    goals = np.empty((len(ends), window), dtype=np.int64)
+    goals = episode_final_indices(ends, window)  # kept where an episode marks none
     for episode, (start, end) in enumerate(zip(episode_starts(ends), ends, strict=True)):
         steps = start + np.flatnonzero(marked[start:end])
         if len(steps):
             goals[episode] = steps[slots * len(steps) // window]
-        else:
-            goals[episode] = start + np.maximum(end - start - window + slots, 0)
     return goals
 
 
@@ -115,10 +120,10 @@ def commanded_observations(
     obs = np.asarray(obs, dtype=np.float32)
     ends = np.array([len(obs)])
     if source == "sequence":
-        index = episode_sequence_indices(ends, window, subgoals_reached(env, obs, ends))[0]
+        index = episode_sequence_indices(ends, window, subgoals_reached(env, obs, ends))
     else:
-        index = final_goal_indices(ends, np.zeros((1, 2), np.int64), window)[0]
-    return obs[index]
+        index = episode_final_indices(ends, window)
+    return obs[index[0]]
 
 
 def subgoal_marker(env: str | None, source: str = "subgoal") -> Callable[[np.ndarray], np.ndarray]:
@@ -211,8 +216,7 @@ def scene_goal_observations(
     task = scene_task(env)
     ends = np.asarray(episode_ends, dtype=np.int64)
     first = episode_starts(ends)
-    episodes = np.stack([np.arange(len(ends)), np.zeros(len(ends), np.int64)], axis=1)
-    goals = np.asarray(obs, dtype=np.float32)[final_goal_indices(ends, episodes, window)]
+    goals = np.asarray(obs, dtype=np.float32)[episode_final_indices(ends, window)]
     for episode, command in episode_commands(path, str(env), task).items():
         goals[episode] = task.scene_goal(obs[first[episode]], command, window)
     return goals
