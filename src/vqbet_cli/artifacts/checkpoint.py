@@ -52,6 +52,18 @@ def _unflatten_optimizer(tensors: dict[str, torch.Tensor], meta: dict[str, Any])
     return {"state": state, "param_groups": meta["param_groups"]}
 
 
+def rank_state(
+    sampler_state: dict[str, torch.Tensor], generators: dict[str, torch.Generator] | None
+) -> dict[str, torch.Tensor]:
+    """What differs between the processes of a training: where its sampler stands and
+    its random number generators (torch's global one and the stage's own)."""
+    return {
+        **{f"sampler.{k}": v for k, v in sampler_state.items()},
+        "rng.torch": torch.get_rng_state(),
+        **{f"rng.{name}": g.get_state() for name, g in (generators or {}).items()},
+    }
+
+
 def save_checkpoint(
     folder: Path,
     step: int,
@@ -62,30 +74,32 @@ def save_checkpoint(
     keep: int = KEEP,
     averaged: torch.nn.Module | None = None,
     generators: dict[str, torch.Generator] | None = None,
+    other_ranks: list[dict[str, torch.Tensor]] | None = None,
 ) -> Path:
     """Write `folder/step_XXXXXXX/` atomically and keep only the `keep` newest checkpoints.
 
     `averaged`: the moving average of the weights, if the run keeps one (AVERAGED_FILE).
     `generators`: random number generators of the stage besides torch's global one (the
-    tokenizer's codebook re-seeding), saved so that a resumed run draws what it would have."""
+    tokenizer's codebook re-seeding), saved so that a resumed run draws what it would have.
+    `other_ranks`: the `rank_state` of processes 1.. of a distributed training, kept under
+    `rank<r>.` so that each resumes its own shard."""
     target = Path(folder) / f"step_{step:07d}"
     optim_tensors, optim_meta = _flatten_optimizer(optimizer.state_dict())
+    ranks = [rank_state(sampler_state, generators), *(other_ranks or [])]
+    per_rank = {
+        (key if rank == 0 else f"rank{rank}.{key}"): value
+        for rank, state in enumerate(ranks)
+        for key, value in state.items()
+    }
+    meta = {"step": step, "optimizer": optim_meta, **(extra or {})}
+    if len(ranks) > 1:
+        meta["processes"] = len(ranks)
     with atomic_directory(target, force=True) as tmp:
         save_tensors(tmp / "model.safetensors", model.state_dict())
         if averaged is not None:
             save_tensors(tmp / AVERAGED_FILE, averaged.state_dict())
-        save_tensors(
-            tmp / "state.safetensors",
-            {
-                **optim_tensors,
-                **{f"sampler.{k}": v for k, v in sampler_state.items()},
-                "rng.torch": torch.get_rng_state(),
-                **{f"rng.{name}": g.get_state() for name, g in (generators or {}).items()},
-            },
-        )
-        (tmp / "state.json").write_text(
-            json.dumps({"step": step, "optimizer": optim_meta, **(extra or {})}, indent=1)
-        )
+        save_tensors(tmp / "state.safetensors", {**optim_tensors, **per_rank})
+        (tmp / "state.json").write_text(json.dumps(meta, indent=1))
     for old in sorted(Path(folder).glob("step_*"))[:-keep]:
         remove_checkpoint(old)
     return target
@@ -134,14 +148,23 @@ def load_checkpoint(
     optimizer: torch.optim.Optimizer,
     averaged: torch.nn.Module | None = None,
     generators: dict[str, torch.Generator] | None = None,
+    rank: int = 0,
+    processes: int = 1,
 ) -> tuple[int, dict[str, torch.Tensor], dict[str, Any]]:
     """Restore model, optimiser, the global RNG, (`averaged`) the weight average and the
     stage's own `generators` (those the checkpoint holds); return (step, sampler state,
-    extra)."""
+    extra). `rank` of `processes`: which process of a distributed training resumes (the
+    checkpoint must have been written by as many)."""
     try:
         meta = json.loads((Path(path) / "state.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ArtifactError(f"{path}: unreadable checkpoint ({exc})") from exc
+    written_by = int(meta.pop("processes", 1))
+    if written_by != processes:
+        raise ArtifactError(
+            f"{path}: written by a training on {written_by} process(es); resume it with"
+            f" --nproc {written_by}, not {processes}"
+        )
     model.load_state_dict(load_tensors(Path(path) / "model.safetensors"))
     if averaged is not None:
         if not (Path(path) / AVERAGED_FILE).exists():
@@ -152,6 +175,9 @@ def load_checkpoint(
         averaged.load_state_dict(load_tensors(Path(path) / AVERAGED_FILE))
     tensors = load_tensors(Path(path) / "state.safetensors")
     optimizer.load_state_dict(_unflatten_optimizer(tensors, meta.pop("optimizer")))
+    if rank:  # this process's own sampler and generators
+        prefix = f"rank{rank}."
+        tensors = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
     torch.set_rng_state(tensors["rng.torch"])
     for name, generator in (generators or {}).items():
         if f"rng.{name}" in tensors:  # checkpoints made before it was saved lack it

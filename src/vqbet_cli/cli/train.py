@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
 
-from vqbet_cli.cli.common import err, out
+from vqbet_cli.cli.common import err, out, require_at_least
 from vqbet_cli.cli.threads import THREADS_HELP, use_threads
 from vqbet_cli.models.methods import get_method, method_names
 
 if TYPE_CHECKING:
     from vqbet_cli.config import RunConfig
+
+# Starts the training of a run on several processes; returns the first failure's exit code.
+Launch = Callable[[Path], int]
 
 BASELINES = [name for name in method_names() if not get_method(name).needs_tokenizer]
 # Their run config sections, each once (both diffusion methods read `diffusion:`).
@@ -56,6 +60,12 @@ the run's held-out episodes (as `vqbet eval --goals random`), built as the train
 optimiser and checkpoints stay float32): faster on CPUs with AVX-512 BF16 or AMX and on
 Ampere or newer GPUs. The tokenizer always trains and encodes in float32.
 
+--nproc N trains on N processes of this machine with torch.distributed
+(DistributedDataParallel; gloo on CPU, NCCL on CUDA, one GPU each): every process
+takes batch_size / N rows a step from its own shard of the data, so the batch is the
+config's. Rank 0 writes the run; --resume needs the same N. On several machines, start
+the same command under torchrun on each, with --run on a shared file system (docs/distributed.md).
+
 Example: vqbet train --stage all --data pusht.zarr --run runs/pusht --steps 20000"""
 
 
@@ -64,6 +74,7 @@ def register(app: typer.Typer) -> None:
 
 
 def train(
+    ctx: typer.Context,
     stage: str = typer.Option("all", "--stage", help="vq, gpt or all."),
     run: Path = typer.Option(None, "--run", help="Run directory (default: newest, or new)."),
     data: Path = typer.Option(None, "--data", help="Episode store to train on."),
@@ -106,6 +117,9 @@ def train(
         " sequence or scene.",
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
+    nproc: int = typer.Option(
+        1, "--nproc", help="Training processes on this machine (torch.distributed)."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace existing stage artefacts."),
 ) -> None:
     from vqbet_cli.errors import UsageError
@@ -114,6 +128,7 @@ def train(
         raise UsageError(f"--stage must be vq, gpt or all, not '{stage}'")
     if method is not None:
         get_method(method)  # an unknown name is refused before anything is written
+    require_at_least(1, nproc=nproc)
     run_stages(
         stage,
         run=run,
@@ -124,6 +139,7 @@ def train(
         force=force,
         method=method,
         threads=threads,
+        launch=_launcher(ctx, nproc, threads),
         train={
             "steps": steps,
             "batch_size": batch_size,
@@ -136,6 +152,24 @@ def train(
         observation={"cameras": _keys(cameras), "state": _keys(state)},
         goal={"window": goal_window, "source": goal_source},
     )
+
+
+def _launcher(ctx: typer.Context, nproc: int, threads: int | None) -> Launch | None:
+    """With --nproc N > 1: what starts N processes of this same command on a run (the
+    run named, so that every process trains the one this process resolved)."""
+    if nproc == 1:
+        return None
+    from vqbet_cli.train.launch import launch_processes, threads_per_process
+
+    argv = ["train"]
+    for param in ctx.command.params:
+        value = ctx.params.get(param.name)
+        if param.name in ("nproc", "run", "threads") or value is None or value is False:
+            continue
+        flag = param.opts[0]
+        argv += [flag] if value is True else [flag, str(value)]
+    argv += ["--threads", str(threads_per_process(nproc, threads))]
+    return lambda run: launch_processes(nproc, [*argv, "--run", str(run)])
 
 
 def _keys(listed: str | None) -> list[str] | None:
@@ -156,10 +190,16 @@ def run_stages(
     force: bool,
     method: str | None = None,
     threads: int | None = None,
+    launch: Launch | None = None,
     **overrides: dict[str, Any],
 ) -> None:
     """Resolve the run, config and method, then train the requested stages in order, on
-    `threads` torch CPU threads (None: torch's default)."""
+    `threads` torch CPU threads (None: torch's default). `launch`: train on several
+    processes, started by it once everything is checked, instead of in this one.
+
+    Under a launcher (torchrun) each process runs this; rank 0 alone holds the run's lock
+    and writes its config, the others wait for it."""
+    import contextlib
     import dataclasses
 
     from vqbet_cli.artifacts.files import ensure_writable_target
@@ -173,10 +213,17 @@ def run_stages(
     )
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.data.demonstrations import fit_observation
+    from vqbet_cli.distributed import barrier, launched_world
     from vqbet_cli.errors import UsageError
     from vqbet_cli.train.lock import run_lock
 
-    use_threads(threads)
+    world = launched_world()
+    if world.distributed and run is None:
+        raise UsageError("under torchrun, name the run with --run: every process trains it")
+    if not world.main:  # rank 0 speaks for the training
+        out.quiet = err.quiet = True
+    if launch is None:  # else the processes it starts choose theirs
+        use_threads(threads)
     # A method without a tokenizer trains from scratch at --stage gpt as at all, so its
     # run need not exist yet.
     guess = get_method(_requested_method(method, config, run))
@@ -188,6 +235,7 @@ def run_stages(
     cfg = build_config(run, data, config, overrides)
     if method is not None:
         cfg = dataclasses.replace(cfg, method=method)
+        cfg.validate()  # what the method needs of the rest (a goal window)
     cfg = dataclasses.replace(cfg, observation=fit_observation(cfg.observation, cfg.data))
     chosen = get_method(cfg.method)
     if stage == "vq" and not chosen.needs_tokenizer:
@@ -218,18 +266,39 @@ def run_stages(
         if stage in ("gpt", "all"):
             ensure_writable_target(run / POLICY / "manifest.json", force)
     created = not run.exists()
-    # One training at a time in a run: a second is refused before it changes anything.
-    with run_lock(run):
-        recover_run(run)  # what a killed training left half-written
-        save_run_config(run, cfg)
+    if launch is not None:
         if created and named_here:
             err.print(f"new run: {run}", highlight=False)
+        if code := launch(run):
+            raise typer.Exit(code)
+        return
+    if world.distributed:
+        from vqbet_cli.device import resolve_device
+        from vqbet_cli.distributed import join_world
+
+        join_world(resolve_device(device))
+    # One training at a time in a run: a second is refused before it changes anything.
+    with run_lock(run) if world.main else contextlib.nullcontext():
+        if world.main:
+            recover_run(run)  # what a killed training left half-written
+            save_run_config(run, cfg)
+        if created and named_here:
+            err.print(f"new run: {run}", highlight=False)
+        barrier()
         try:
             _train_stages(run, cfg, device, resume, tokenizer_stage, stage)
         except BaseException:
-            if created:
+            if created and world.main:
                 discard_empty_run(run)
             raise
+        finally:
+            _leave_world()
+
+
+def _leave_world() -> None:
+    from vqbet_cli.distributed import leave_world
+
+    leave_world()
 
 
 def _train_stages(
@@ -238,6 +307,7 @@ def _train_stages(
     """Train the chosen stages of `run` and write its summary."""
     from vqbet_cli.artifacts.files import atomic_write_text
     from vqbet_cli.artifacts.runs import POLICY
+    from vqbet_cli.distributed import current_world
     from vqbet_cli.train.stages import train_policy, train_tokenizer
 
     summary: dict[str, Any] = {"run": str(run)}
@@ -262,8 +332,9 @@ def _train_stages(
                 f"{evals['best_value']:.3f} ({run / POLICY / 'best'})",
                 highlight=False,
             )
-    out.print(f"wrote {run}", highlight=False)
-    atomic_write_text(run / "last_train.json", json.dumps(summary, indent=2) + "\n")
+    out.print(f"wrote {run}", highlight=False)  # silent on ranks other than 0
+    if current_world().main:
+        atomic_write_text(run / "last_train.json", json.dumps(summary, indent=2) + "\n")
 
 
 def _requested_method(method: str | None, config: Path | None, run: Path | None) -> str:

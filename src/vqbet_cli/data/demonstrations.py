@@ -11,6 +11,7 @@ import torch
 from vqbet_cli.config import ObservationConfig, RunConfig
 from vqbet_cli.data.store import EpisodeStore, episode_starts
 from vqbet_cli.data.windows import window_step_indices
+from vqbet_cli.distributed import World, rank_seed
 from vqbet_cli.errors import DataError
 
 
@@ -217,20 +218,25 @@ def policy_indices(
 
 
 class BatchSampler:
-    """Random batches of rows drawn with a torch generator whose state can be saved."""
+    """Random batches of rows drawn with a torch generator whose state can be saved.
 
-    def __init__(self, n: int, batch_size: int, seed: int) -> None:
-        if n == 0:
+    `world`: a process of a distributed training draws only from its shard, rows rank,
+    rank + processes, ..., with a generator of its own (`rank_seed`)."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, world: World | None = None) -> None:
+        world = world or World()
+        self.rows = torch.arange(world.rank, n, world.size)
+        if len(self.rows) == 0:
             raise DataError("no training samples: the data has no steps in the training split")
         self.n, self.batch_size = n, batch_size
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator().manual_seed(rank_seed(seed, world))
         self._order = torch.empty(0, dtype=torch.long)
         self._pos = 0
 
     def next(self) -> torch.Tensor:
         """The next batch of row indices; an epoch is a fresh permutation."""
         if self._pos + self.batch_size > len(self._order):
-            self._order = torch.randperm(self.n, generator=self.generator)
+            self._order = self.rows[torch.randperm(len(self.rows), generator=self.generator)]
             self._pos = 0
         batch = self._order[self._pos : self._pos + self.batch_size]
         self._pos += self.batch_size

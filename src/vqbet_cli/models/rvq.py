@@ -4,6 +4,10 @@ Each layer quantises what the previous layers left over; the quantised vector is
 of the chosen codewords. Codebooks are not trained by gradients: each keeps EMA counts and
 sums of the inputs assigned to its codes (van den Oord et al.'s VQ-VAE-2 update), can be
 initialised by k-means on its first batch, and re-seeds codes that fall out of use.
+
+In a distributed training every process sees its own batch: the k-means and the re-seeding
+draw from all processes' rows and the EMA sums are summed over them, so every process
+holds the codebooks one process would with their batches together.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vqbet_cli.distributed import all_reduce_sum_, gather_rows
 from vqbet_cli.models.kmeans import kmeans
 
 # Lloyd iterations at most of a codebook's k-means initialisation.
@@ -56,7 +61,7 @@ class EMACodebook(nn.Module):
 
     @torch.no_grad()
     def init_from(self, x: torch.Tensor, generator: torch.Generator | None = None) -> None:
-        centroids = kmeans(x, self.codebook_size, KMEANS_ITERS, generator)
+        centroids = kmeans(gather_rows(x), self.codebook_size, KMEANS_ITERS, generator)
         self.embed.copy_(centroids)
         self.embed_avg.copy_(centroids)
         self.cluster_size.fill_(1.0)
@@ -68,8 +73,8 @@ class EMACodebook(nn.Module):
     ) -> None:
         """Move each used codeword toward the mean of its assigned inputs; re-seed dead codes."""
         onehot = F.one_hot(codes, self.codebook_size).to(x.dtype)  # (N, K)
-        counts = onehot.sum(0)
-        sums = onehot.t() @ x  # (K, D)
+        counts = all_reduce_sum_(onehot.sum(0))
+        sums = all_reduce_sum_(onehot.t() @ x)  # (K, D)
         self.cluster_size.mul_(self.decay).add_(counts, alpha=1 - self.decay)
         self.embed_avg.mul_(self.decay).add_(sums, alpha=1 - self.decay)
         # Laplace smoothing keeps rarely used codes from dividing by ~0.
@@ -84,6 +89,7 @@ class EMACodebook(nn.Module):
         n_dead = int(dead.sum())
         if n_dead == 0 or x.shape[0] == 0:
             return 0
+        x = gather_rows(x)
         pick = torch.randint(0, x.shape[0], (n_dead,), generator=generator, device="cpu")
         fresh = x[pick.to(x.device)]
         self.embed[dead] = fresh

@@ -39,6 +39,16 @@ from vqbet_cli.data.demonstrations import (
 )
 from vqbet_cli.data.goals import GoalSampler, scene_goal_observations, subgoals_reached
 from vqbet_cli.device import resolve_device
+from vqbet_cli.distributed import (
+    LossForward,
+    World,
+    barrier,
+    data_parallel,
+    join_world,
+    rank_batch_size,
+    rank_seed,
+    seed_rank_stream,
+)
 from vqbet_cli.errors import DataError
 from vqbet_cli.models.methods import FitData, Method, build_model, get_method
 from vqbet_cli.models.tokenizer import ActionTokenizer
@@ -91,13 +101,18 @@ def train_tokenizer(
     train_eps, hold_eps = tokenizer_split(demos, cfg)
     chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
     torch.manual_seed(tcfg.seed)
-    dev = resolve_device(device)
+    world, dev = join_world(resolve_device(device))
     tok = ActionTokenizer(tcfg, demos.action_dim)
     tok.normalizer.load_state_dict(_fit_normalizer(demos.actions[_episode_rows(demos, train_eps)]))
     tok.to(dev)
     data = torch.from_numpy(chunks).to(dev)
-    sampler = BatchSampler(len(chunks), min(tcfg.batch_size, len(chunks)), tcfg.seed)
+    sampler = BatchSampler(
+        len(chunks), tokenizer_batch_size(tcfg.batch_size, len(chunks), world), tcfg.seed, world
+    )
+    # The same on every process: the codebooks' re-seeding draws from all processes' rows.
     vq_gen = torch.Generator().manual_seed(tcfg.seed + 1)
+    trainer = data_parallel(tok, dev)
+    seed_rank_stream(tcfg.seed, world)
     optimizer = torch.optim.AdamW(
         list(tok.encoder.parameters()) + list(tok.decoder.parameters()),
         lr=tcfg.lr,
@@ -105,7 +120,7 @@ def train_tokenizer(
     )
 
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
-        loss, info = tok(data[idx], generator=vq_gen)
+        loss, info = trainer(data[idx], generator=vq_gen)
         return loss, {
             "loss": float(loss.detach()),
             "l1_norm": float(info["l1_norm"]),
@@ -129,16 +144,27 @@ def train_tokenizer(
         description="tokenizer",
         generators={"codebooks": vq_gen},
     )
-    tok.cpu()
-    tok.eval()
-    tok.combo_counts = tok.count_combinations(tok.encode(torch.from_numpy(chunks)))
-    metrics = {"train": tokenizer_metrics(tok, chunks), "training": _loop_summary(result)}
-    if len(hold_eps):
-        metrics["holdout"] = tokenizer_metrics(tok, tokenizer_chunks(demos, hold_eps, tcfg.chunk))
-        metrics["holdout_episodes"] = hold_eps.tolist()
-    save_tokenizer(out, tok, metrics, demos)
-    record_tokenizer(run, cfg, demos)
+    metrics: dict[str, Any] = {"training": _loop_summary(result)}
+    if world.main:
+        tok.cpu()
+        tok.eval()
+        tok.combo_counts = tok.count_combinations(tok.encode(torch.from_numpy(chunks)))
+        metrics["train"] = tokenizer_metrics(tok, chunks)
+        if len(hold_eps):
+            holdout = tokenizer_chunks(demos, hold_eps, tcfg.chunk)
+            metrics["holdout"] = tokenizer_metrics(tok, holdout)
+            metrics["holdout_episodes"] = hold_eps.tolist()
+        save_tokenizer(out, tok, metrics, demos)
+        record_tokenizer(run, cfg, demos)
+    barrier()  # the policy stage of every process reads what rank 0 wrote
     return metrics
+
+
+def tokenizer_batch_size(batch_size: int, chunks: int, world: World) -> int:
+    """Each process's tokenizer batch: the config's, or all chunks where there are fewer."""
+    if batch_size > chunks:
+        return max(1, chunks // world.size)
+    return rank_batch_size(batch_size, world, "tokenizer.batch_size")
 
 
 def record_tokenizer(run: Path, cfg: RunConfig, demos: Demonstrations) -> None:
@@ -174,12 +200,16 @@ def _fit_normalizer(values: np.ndarray) -> dict[str, torch.Tensor]:
     return Normalizer.fit(values).state_dict()
 
 
-def _loop_summary(result: LoopResult) -> dict[str, float]:
-    return {
+def _loop_summary(result: LoopResult) -> dict[str, Any]:
+    summary: dict[str, Any] = {
         "steps": result.steps,
         "seconds": round(result.seconds, 2),
         "samples_per_s": round(result.samples_per_s, 1),
     }
+    if result.processes > 1:
+        summary["processes"] = result.processes
+        summary["rank_digests"] = result.rank_digests
+    return summary
 
 
 def fit_data(demos: Demonstrations, episodes: np.ndarray, chunk: int) -> FitData:
@@ -229,7 +259,7 @@ def train_policy(
     chunk = method_chunk(method, mcfg, tok)
     obs_idx, act_idx = policy_indices(demos.episode_ends, windows, mcfg.obs_window, chunk)
     fit = fit_data(demos, train_eps, chunk)
-    dev = resolve_device(device)
+    world, dev = join_world(resolve_device(device))
     check_precision(tcfg.precision, dev)
     torch.manual_seed(tcfg.seed)
     model = build_model(
@@ -262,9 +292,13 @@ def train_policy(
             if cfg.goal.source == "scene"
             else None
         )
-        goals = GoalSampler(demos.episode_ends, windows, cfg.goal, tcfg.seed + 2, reached, scene)
+        goals = GoalSampler(
+            demos.episode_ends, windows, cfg.goal, rank_seed(tcfg.seed + 2, world), reached, scene
+        )
     observations = window_observations(demos, obs_idx, dev, goals)
-    sampler = BatchSampler(len(windows), tcfg.batch_size, tcfg.seed)
+    sampler = BatchSampler(
+        len(windows), rank_batch_size(tcfg.batch_size, world, "train.batch_size"), tcfg.seed, world
+    )
     optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
     out = Path(run) / POLICY
     # A method that trains with a moving average of its weights (Diffusion Policy) is
@@ -274,25 +308,31 @@ def train_policy(
 
     # The frozen parts' view of every target (VQ-BeT's codes), once instead of every step.
     targets, target_index = fixed_target_tables(model, act_t, act_idx)
+    trainer = data_parallel(LossForward(model), dev)
+    seed_rank_stream(tcfg.seed, world)  # dropout: each process its own masks
 
     def step(idx: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
         idx = idx.to(dev)
         fixed = {name: table[target_index[idx]] for name, table in targets.items()}
         with autocast(tcfg.precision, dev):
-            return model.loss(observations(idx), act_t[act_idx_t[idx]], **fixed)
+            return trainer(observations(idx), act_t[act_idx_t[idx]], **fixed)
 
     def save_best(best: torch.nn.Module, at_step: int, record: dict[str, Any]) -> None:
         write_step_policy(run, at_step, out / BEST, best, demos, tok_hash, cfg, record)
 
-    evaluation = PeriodicEvaluation(
-        run,
-        trained,
-        env=demos.env,
-        train=tcfg,
-        sampling=default_sampling(Path(run)),
-        device=str(dev),
-        save_best=save_best,
-        goals=periodic_goals(cfg, demos.env, hold_eps),
+    evaluation = (
+        PeriodicEvaluation(
+            run,
+            trained,
+            env=demos.env,
+            train=tcfg,
+            sampling=default_sampling(Path(run)),
+            device=str(dev),
+            save_best=save_best,
+            goals=periodic_goals(cfg, demos.env, hold_eps),
+        )
+        if world.main
+        else None
     )
     result = train_loop(
         model=model,
@@ -314,6 +354,8 @@ def train_policy(
         average=average,
         generators={"goals": goals.generator} if goals is not None else None,
     )
+    if not world.main:  # rank 0 writes the policy
+        return {"training": _loop_summary(result), "final": result.last_metrics}
     model = trained.cpu()
     if tok is not None:
         tok.cpu()
@@ -325,7 +367,7 @@ def train_policy(
     if cfg.goal.conditioned:
         # Where commanded goals come from by default (`vqbet eval --goals random`).
         metrics["holdout_episodes"] = hold_eps.tolist()
-    if (evals := evaluation.summary()) is not None:
+    if evaluation is not None and (evals := evaluation.summary()) is not None:
         metrics["evals"] = evals
     save_policy(out, model, metrics, demos, tok_hash, cfg)
     policy_hash = read_manifest(out, "policy")["content_hash"]
