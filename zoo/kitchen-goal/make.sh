@@ -15,7 +15,9 @@ if [[ ! -e $DATA ]]; then
 fi
 vqbet train --stage all --data "$DATA" --run "$RUN" --config "$CONFIG" --device cpu
 
-vqbet eval --run "$RUN" --checkpoint all --env kitchen --episodes 100 --seed 200000 \
+# The second half of the kept checkpoints: the evaluations during training rose at every one
+# (goal_tasks_mean 0.80, 1.20, 1.45, 1.65, 1.65 at steps 2000 .. 10000, 20 episodes).
+vqbet eval --run "$RUN" --checkpoint all --since 6000 --env kitchen --episodes 100 --seed 200000 \
   --goals random --batch 50 --no-plots
 STEP=${STEP:?set STEP to the checkpoint chosen on seeds 200000.. above}
 
@@ -27,7 +29,7 @@ N100=$(latest_eval eval/zoo-kitchen-goal kitchen 100000 100)
 COMMANDS=(
   "vqbet data collect --env kitchen --episodes 1132 --workers 2 --noise 0.02 --out $DATA"
   "vqbet train --stage all --data $DATA --run $RUN --config $CONFIG --device cpu"
-  "vqbet eval --run $RUN --checkpoint all --env kitchen --episodes 100 --seed 200000 --goals random --batch 50 --no-plots"
+  "vqbet eval --run $RUN --checkpoint all --since 6000 --env kitchen --episodes 100 --seed 200000 --goals random --batch 50 --no-plots"
   "vqbet zoo add $RUN --checkpoint $STEP --name kitchen-goal --out zoo/kitchen-goal --force"
   "vqbet eval --policy zoo:kitchen-goal --env kitchen --episodes 100 --seed 100000 --goals random --goal-data $DATA --batch 50"
 )

@@ -123,37 +123,92 @@ def partial_note(study: Study, results: list[dict[str, Any]]) -> str | None:
     )
 
 
+# Runs a wave of arms (indices into `study.arms()`, independent of each other) elsewhere,
+# each arm's result kept in its folder (ablate/ray_launcher.py).
+Launcher = Callable[["Study", list[int]], None]
+
+
 def run_study(
-    study: Study, announce: Announce | None = None, only: set[str] | None = None
+    study: Study,
+    announce: Announce | None = None,
+    only: set[str] | None = None,
+    launcher: Launcher | None = None,
 ) -> list[dict[str, Any]]:
     """Every arm's result, training and evaluating the arms that have none yet.
 
     `only`: train and evaluate only the arms of these variants (and the base's, where a
     variant that only samples differently needs it); the others are returned only if they
     already have a result. Splits a study across machines or sittings: copy the `arms/`
-    folders together and run it once more."""
+    folders together and run it once more. `launcher`: run the arms elsewhere (a Ray
+    cluster) in waves of independent arms (`arm_waves`), instead of one after another."""
     if only is not None and any(v.name in only and not v.trains for v in study.variants):
         only = only | {BASE}
-    results = []
     arms = study.arms()
+    pending = [
+        index
+        for index, (variant, seed) in enumerate(arms)
+        if not (study.arm_dir(variant, seed) / RESULT).exists()
+        and (only is None or variant.name in only)
+    ]
+    fresh: dict[int, dict[str, Any]] = {}
+    if launcher is None:
+        for index in pending:
+            fresh[index] = run_arm(study, index, announce)
+    else:
+        for wave in arm_waves(study, pending):
+            launcher(study, wave)
+    results = []
     for index, (variant, seed) in enumerate(arms):
         result_path = study.arm_dir(variant, seed) / RESULT
-        if result_path.exists():
+        if index in fresh:
+            results.append(fresh[index])
+        elif result_path.exists():
             results.append(_stored_result(study, variant, seed, result_path))
-            continue
-        if only is not None and variant.name not in only:
-            continue
-        source, trained = _trained_arm(study, variant, seed, announce, index, len(arms))
-        if announce:
-            announce(index + 1, len(arms), variant, seed, "evaluating")
-        result = _evaluate_arm(study, variant, seed, source)
-        result["trained_here"] = trained
-        if source == study.adopted.get(study.arm_dir(variant, seed).name):
-            result["adopted"] = True
-        result_path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
-        results.append(result)
     return results
+
+
+def run_arm(study: Study, index: int, announce: Announce | None = None) -> dict[str, Any]:
+    """Train (where needed) and evaluate arm `index` of `study.arms()`, and keep its result
+    in its folder."""
+    arms = study.arms()
+    variant, seed = arms[index]
+    source, trained = _trained_arm(study, variant, seed, announce, index, len(arms))
+    if announce:
+        announce(index + 1, len(arms), variant, seed, "evaluating")
+    result = _evaluate_arm(study, variant, seed, source)
+    result["trained_here"] = trained
+    if source == study.adopted.get(study.arm_dir(variant, seed).name):
+        result["adopted"] = True
+    result_path = study.arm_dir(variant, seed) / RESULT
+    result_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(result_path, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def arm_waves(study: Study, pending: list[int]) -> list[list[int]]:
+    """The pending arms in groups that may run at the same time, each group after the
+    one before: first the arms that train a tokenizer no other arm has trained yet (one
+    per tokenizer) and the arms without one, then the arms that reuse those tokenizers,
+    then the arms that only sample differently (they evaluate their base arm's policy).
+    Every arm then trains exactly what it would one after another."""
+    from vqbet_cli.models.methods import get_method
+
+    arms = study.arms()
+    first, reusing, sampling = [], [], []
+    keys_trained: set[str] = set()
+    for index in pending:
+        variant, seed = arms[index]
+        if not variant.trains:
+            sampling.append(index)
+            continue
+        cfg = seeded_config(variant.change(study.base_cfg), seed, study.steps)
+        if not get_method(cfg.method).needs_tokenizer or _shared_tokenizer(study, cfg):
+            first.append(index)
+            continue
+        key = tokenizer_key(cfg)
+        (reusing if key in keys_trained else first).append(index)
+        keys_trained.add(key)
+    return [wave for wave in (first, reusing, sampling) if wave]
 
 
 def _stored_result(study: Study, variant: Variant, seed: int, path: Path) -> dict[str, Any]:

@@ -35,6 +35,13 @@ section of the base's config, and evaluated on the same episodes; the study goes
 <base>/comparisons/<id>/ and ranks the methods by the environment's main metric. --only,
 --adopt, --seeds and the rest apply alike.
 
+--launcher ray sends the arms to a Ray cluster (--ray-address, default: a Ray instance
+started on this machine; Ray is the optional extra `ray`), each arm a task of --threads
+CPUs that writes its run directory into the study's folder; arms that need another's
+tokenizer or policy wait for it. The table is the one the local launcher writes for the
+same arms and seeds. On several machines, the study's folder must be on a file system
+every node sees.
+
 Example: vqbet ablate --no-residual --beta 1
 
 Example: vqbet ablate --run runs/bp --methods bc,bet --seeds 1 --episodes 100"""
@@ -78,6 +85,12 @@ def ablate(
     adopt: list[Path] = typer.Option(
         None, "--adopt", help="A run trained elsewhere, standing in for the arm it matches."
     ),
+    launcher: str = typer.Option(
+        "local", "--launcher", help="local (arms one after another here) or ray."
+    ),
+    ray_address: str = typer.Option(
+        None, "--ray-address", help="Ray cluster to send arms to (default: start one here)."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace an existing study of that id."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -97,6 +110,10 @@ def ablate(
     from vqbet_cli.device import resolve_device
     from vqbet_cli.errors import UsageError
 
+    if launcher not in ("local", "ray"):
+        raise UsageError(f"--launcher must be local or ray, not '{launcher}'")
+    if ray_address is not None and launcher != "ray":
+        raise UsageError("--ray-address goes with --launcher ray")
     if seeds < 1 or episodes < 1:
         raise UsageError("--seeds and --episodes must be >= 1")
     if steps is not None and steps < 1:
@@ -150,12 +167,27 @@ def ablate(
     )
     chosen = parse_only(study, only)
     study.adopted = adopt_runs(study, list(adopt or []))
-    prepare(study, force)
 
     def announce(index: int, total: int, variant, seed: int, doing: str) -> None:  # noqa: ANN001
         err.print(f"arm {index}/{total}: {variant.label}, seed {seed}: {doing}", highlight=False)
 
-    arms = run_study(study, announce, only=chosen)
+    send = None
+    if launcher == "ray":
+        import torch
+
+        from vqbet_cli.ablate.ray_launcher import ray_launcher
+
+        # Each arm on as many threads as here, so that it computes the same numbers.
+        send = ray_launcher(ray_address, threads or torch.get_num_threads(), announce)
+    prepare(study, force)
+
+    try:
+        arms = run_study(study, announce, only=chosen, launcher=send)
+    finally:
+        if send is not None:
+            from vqbet_cli.ablate.ray_launcher import shutdown
+
+            shutdown()
     if (note := partial_note(study, arms)) is not None:
         err.print(note, highlight=False)
         if as_json:

@@ -45,6 +45,7 @@ from vqbet_cli.distributed import (
     barrier,
     data_parallel,
     join_world,
+    launched_world,
     rank_batch_size,
     rank_seed,
     seed_rank_stream,
@@ -96,7 +97,9 @@ def train_tokenizer(
     if resume:
         kept = finished_tokenizer_metrics(out, cfg, demos)
         if kept is not None:  # nothing left to train: leave its files as they are
-            record_tokenizer(run, cfg, demos)
+            if launched_world().main:
+                record_tokenizer(run, cfg, demos)
+            barrier()
             return kept
     train_eps, hold_eps = tokenizer_split(demos, cfg)
     chunks = tokenizer_chunks(demos, train_eps, tcfg.chunk)
