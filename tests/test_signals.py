@@ -64,3 +64,17 @@ def test_forked_workers_keep_the_default_sigterm() -> None:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_handlers_a_library_installs_inside_the_block_are_undone() -> None:
+    import signal
+
+    from vqbet_cli.signals import handlers_restored, sigterm_as_interrupt
+
+    with sigterm_as_interrupt():
+        ours = signal.getsignal(signal.SIGTERM)
+        with handlers_restored():
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)  # as Ray's init does
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        assert signal.getsignal(signal.SIGTERM) is ours
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -35,3 +35,25 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+# What the libraries that start other processes take over (torch's elastic launcher handles
+# all four; ray.init, SIGTERM).
+LAUNCHER_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
+
+
+@contextmanager
+def handlers_restored(signums: tuple[int, ...] = LAUNCHER_SIGNALS) -> Iterator[None]:
+    """Within the block a library may install its own signal handlers (Ray, torch's
+    elastic launcher); after it, this process's own are back (`sigterm_as_interrupt`)."""
+    try:
+        saved = {signum: signal.getsignal(signum) for signum in signums}
+    except ValueError:  # not the main thread: nothing can change them
+        yield
+        return
+    try:
+        yield
+    finally:
+        for signum, handler in saved.items():
+            if handler is not None:
+                signal.signal(signum, handler)

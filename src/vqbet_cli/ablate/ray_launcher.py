@@ -11,16 +11,16 @@ must be on a file system every node sees, and every node needs this package inst
 from __future__ import annotations
 
 import os
-import signal
 from typing import TYPE_CHECKING, Any
 
 from vqbet_cli.errors import UsageError
+from vqbet_cli.signals import handlers_restored
 
 if TYPE_CHECKING:
     from vqbet_cli.ablate.study import Launcher, Study
 
 
-def _arm_task(study: Study, index: int, threads: int, cwd: str) -> str:
+def _arm_task(study: Study, index: int, threads: int, cwd: str) -> None:
     """One arm, on a Ray worker: its result is kept in its folder. The study's paths are
     read from `cwd`, the folder the study was started in (a shared one on a cluster)."""
     import torch
@@ -30,8 +30,6 @@ def _arm_task(study: Study, index: int, threads: int, cwd: str) -> str:
     os.chdir(cwd)
     torch.set_num_threads(threads)
     run_arm(study, index)
-    variant, seed = study.arms()[index]
-    return f"{variant.name}-s{seed}"
 
 
 def ray_launcher(address: str | None, threads: int, announce: Any | None = None) -> Launcher:
@@ -46,24 +44,24 @@ def ray_launcher(address: str | None, threads: int, announce: Any | None = None)
 
     def launch(study: Study, wave: list[int]) -> None:
         if not ray.is_initialized():
-            # ray.init replaces this process's SIGTERM handler: keep ours (signals.py).
-            sigterm = signal.getsignal(signal.SIGTERM)
-            ray.init(
-                address=address,
-                include_dashboard=False,
-                log_to_driver=False,
-                configure_logging=False,
-            )
-            if sigterm is not None:
-                signal.signal(signal.SIGTERM, sigterm)
+            with handlers_restored():  # ray.init replaces the SIGTERM handler
+                ray.init(
+                    address=address,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    configure_logging=False,
+                )
         task = ray.remote(num_cpus=threads, max_retries=0)(_arm_task)
         arms = study.arms()
+
+        def tell(index: int, doing: str) -> None:
+            if announce:
+                announce(index + 1, len(arms), *arms[index], doing)
+
         cwd = os.getcwd()
         pending = {task.remote(study, index, threads, cwd): index for index in wave}
         for index in wave:
-            if announce:
-                variant, seed = arms[index]
-                announce(index + 1, len(arms), variant, seed, "sent to Ray")
+            tell(index, "sent to Ray")
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             index = pending.pop(done[0])
@@ -74,9 +72,7 @@ def ray_launcher(address: str | None, threads: int, announce: Any | None = None)
                 raise UsageError(
                     f"arm {variant.label}, seed {seed} failed on Ray: {exc.cause}"
                 ) from exc
-            if announce:
-                variant, seed = arms[index]
-                announce(index + 1, len(arms), variant, seed, "done")
+            tell(index, "done")
 
     return launch
 

@@ -177,8 +177,9 @@ def ablate(
 
         from vqbet_cli.ablate.ray_launcher import ray_launcher
 
-        # Each arm on as many threads as here, so that it computes the same numbers.
-        send = ray_launcher(ray_address, threads or torch.get_num_threads(), announce)
+        # Each arm on as many threads as here (use_threads above), so that it computes the
+        # same numbers.
+        send = ray_launcher(ray_address, torch.get_num_threads(), announce)
     prepare(study, force)
 
     try:

@@ -213,7 +213,7 @@ def run_stages(
     )
     from vqbet_cli.cli.runopts import build_config, resolve_run
     from vqbet_cli.data.demonstrations import fit_observation
-    from vqbet_cli.distributed import barrier, launched_world
+    from vqbet_cli.distributed import barrier, launched_world, leave_world
     from vqbet_cli.errors import UsageError
     from vqbet_cli.train.lock import run_lock
 
@@ -292,13 +292,7 @@ def run_stages(
                 discard_empty_run(run)
             raise
         finally:
-            _leave_world()
-
-
-def _leave_world() -> None:
-    from vqbet_cli.distributed import leave_world
-
-    leave_world()
+            leave_world()
 
 
 def _train_stages(

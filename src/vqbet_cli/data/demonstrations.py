@@ -228,7 +228,7 @@ class BatchSampler:
         self.rows = torch.arange(world.rank, n, world.size)
         if len(self.rows) == 0:
             raise DataError("no training samples: the data has no steps in the training split")
-        self.n, self.batch_size = n, batch_size
+        self.batch_size = batch_size
         self.generator = torch.Generator().manual_seed(rank_seed(seed, world))
         self._order = torch.empty(0, dtype=torch.long)
         self._pos = 0

@@ -10,6 +10,7 @@ import sys
 import uuid
 
 from vqbet_cli.errors import UsageError
+from vqbet_cli.signals import handlers_restored
 
 # The launcher's own log lines (rendezvous, "closing signal") say nothing a user needs:
 # a process that fails prints its own error line.
@@ -47,7 +48,8 @@ def launch_processes(nproc: int, argv: list[str]) -> int:
         start_method="spawn",
     )
     try:
-        elastic_launch(config, sys.executable)("-m", "vqbet_cli", *argv)
+        with handlers_restored():  # the launcher installs its own for its run
+            elastic_launch(config, sys.executable)("-m", "vqbet_cli", *argv)
     except ChildFailedError as exc:
         _, failure = exc.get_first_failure()
         return failure.exitcode if failure.exitcode > 0 else 1

@@ -195,9 +195,10 @@ def train_loop(
                     * rows_per_step
                     / max(1e-9, time.perf_counter() - session_start)
                 )
-                if step % log_every == 0 or step == steps:
+                logging_step = step % log_every == 0 or step == steps
+                if logging_step:  # every process, at the same steps
                     metrics = mean_over_ranks(metrics)
-                if log is not None and (step % log_every == 0 or step == steps):
+                if logging_step and log is not None:
                     record = {
                         "step": step,
                         "lr": optimizer.param_groups[0]["lr"],

@@ -56,8 +56,6 @@ class BESOPolicy(WindowChunkModel):
         self.net = TransformerDenoiser(cfg, action_dim, obs_dim, self.tokens)  # type: ignore[arg-type]
         # The goal's tokens when the goal is dropped (normalised observation units).
         self.no_goal = nn.Parameter(torch.zeros(obs_dim)) if cfg.guided else None
-        if self.no_goal is not None and not goal_window:  # never used: nothing to train
-            self.no_goal.requires_grad_(False)
         self.sigmas = karras_sigmas(cfg)
 
     @property
