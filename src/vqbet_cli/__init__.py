@@ -13,12 +13,18 @@ def load_policy(
     device: str = "cpu",
     sampling: Any = None,
     checkpoint: int | str | None = None,
-    dtype: str = "float64",
+    dtype: str = "float32",
+    backend: str = "auto",
 ) -> Any:
-    """Load a trained policy: a run directory or `zoo:NAME`; `dtype` "float64" or "float32"
-    (inference). See docs/api.md."""
+    """Load a trained policy: a run directory or `zoo:NAME`; `dtype` "float32" or "float64"
+    (inference); `backend` "auto", "torch" or "onnxruntime". See docs/api.md."""
     from vqbet_cli.artifacts.loader import load_policy as _load
 
     return _load(
-        path_or_zoo_name, device=device, sampling=sampling, checkpoint=checkpoint, dtype=dtype
+        path_or_zoo_name,
+        device=device,
+        sampling=sampling,
+        checkpoint=checkpoint,
+        dtype=dtype,
+        backend=backend,
     )

@@ -29,7 +29,9 @@ def test_deploy_in_sim_records_a_valid_store_and_reports(cli, tmp_path: Path) ->
         "env_metrics"
     ]
     assert report["recording"] == str(rec)
-    assert report["inference_dtype"] == "float64"
+    # One robot, float32 on the CPU: onnxruntime serves it (the test extra installs it).
+    assert report["inference_dtype"] == "float32"
+    assert report["inference_backend"] == "onnxruntime"
     assert validate_store(rec) == []
     # A second run does not overwrite the recording without --force.
     before = sorted(p.name for p in rec.rglob("*"))

@@ -15,7 +15,7 @@ from vqbet_cli.evaluate.rollouts import Timing, run_episodes, summarise
 
 @pytest.fixture(scope="module")
 def blockpush_policy():
-    return load_policy("zoo:blockpush")
+    return load_policy("zoo:blockpush", dtype="float64")  # rows independent of the batch
 
 
 def _trace(episodes):
@@ -39,7 +39,7 @@ def test_batched_equals_sequential_and_workers(blockpush_policy) -> None:
 
 
 def test_pusht_batched_equals_sequential() -> None:
-    policy = load_policy("zoo:pusht")
+    policy = load_policy("zoo:pusht", dtype="float64")
     seeds = [100000, 100001, 100002]
     a = run_episodes(policy, "pusht", seeds, batch_size=3)
     b = run_episodes(policy, "pusht", seeds, batch_size=1)
@@ -120,12 +120,12 @@ def test_rendering_keeps_one_frame_per_step(blockpush_policy) -> None:
 
 def test_traced_sampling_graph_equals_the_eager_modules() -> None:
     seeds = [900, 901, 902]
-    fast = load_policy("zoo:blockpush")
-    eager = load_policy("zoo:blockpush")
+    fast = load_policy("zoo:blockpush", dtype="float64")
+    eager = load_policy("zoo:blockpush", dtype="float64")
     eager.fast = False
     a = run_episodes(fast, "blockpush", seeds, record=True)
     b = run_episodes(eager, "blockpush", seeds, record=True)
-    assert fast._traced and eager._traced is False
+    assert fast.compiled_graph is not None and eager.compiled_graph is None
     assert _trace(a) == _trace(b)
 
 

@@ -23,6 +23,6 @@ def graph_and_eager_actions(
         steps = [policy.act_batch(scale * rng.normal(size=(4, obs_dim))) for _ in range(4)]
         policy.keep_rows([3, 1])
         steps += [policy.act_batch(scale * rng.normal(size=(2, obs_dim))) for _ in range(4)]
-        built.append(bool(policy._traced) is fast)
+        built.append((policy.compiled_graph is not None) is fast)
         actions[fast] = np.concatenate([s.ravel() for s in steps])
     return actions[True], actions[False], all(built)

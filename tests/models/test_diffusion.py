@@ -208,7 +208,7 @@ def test_float64_conversion_and_odd_chunks(backbone: str) -> None:
 def test_runs_inside_the_policy_wrapper() -> None:
     from vqbet_cli.models.policy import Policy, SamplingConfig
 
-    policy = Policy(_model("conv"), {}, SamplingConfig(seed=3))
+    policy = Policy(_model("conv"), {}, SamplingConfig(seed=3), dtype="float64")
     policy.reset(2, keys=[7, 8])
     obs = np.random.default_rng(0).normal(size=(2, OBS_DIM)).astype(np.float32)
     first = [policy.act_batch(obs) for _ in range(3)]

@@ -215,7 +215,9 @@ def test_every_baseline_trains_and_acts_behind_the_same_encoder(name: str) -> No
 def test_a_fast_policy_acts_through_traced_image_networks_as_the_eager_one() -> None:
     rng = np.random.default_rng(4)
     model = bc_model()
-    fast, eager = (Policy(model, {"env": "pusht-2cam"}, fast=f) for f in (True, False))
+    fast, eager = (
+        Policy(model, {"env": "pusht-2cam"}, fast=f, dtype="float64") for f in (True, False)
+    )
     assert fast.encoder.images._graphs and not eager.encoder.images._graphs
     for step in [parts(rng, 1) for _ in range(4)]:
         np.testing.assert_allclose(fast.act_batch(step), eager.act_batch(step), atol=1e-9)

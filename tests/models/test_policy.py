@@ -47,7 +47,7 @@ def test_masked_policy_never_samples_a_dead_combination(
     model.tokenizer.combo_counts[dead] = 0
     masked = Policy(model, info, SamplingConfig(temperature=2.0, mask_dead_codes=True), fast=fast)
     codes = _codes(masked)
-    assert masked._traced if fast else masked._traced is False
+    assert (masked.compiled_graph is not None) is fast
     index = combination_index(torch.from_numpy(codes), k)
     assert used[dead].sum() > 0 and not torch.isin(index, dead).any()
 

@@ -345,7 +345,9 @@ def _evaluate_arm(study: Study, variant: Variant, seed: int, source: Path) -> di
     sampling = dataclasses.replace(
         sampling, **{k: v for k, v in variant.sampling.items() if v is not None}
     )
-    policy = load_policy(source, device=study.device, sampling=sampling)
+    # float64: every arm is evaluated alike, whenever it ran (studies begun before float32
+    # became the default evaluated in float64), and its episodes do not depend on the batch.
+    policy = load_policy(source, device=study.device, sampling=sampling, dtype="float64")
     options = EvalOptions(study.episodes, study.eval_seed)
     names = get_spec(env).headline
     if policy.goal_window:

@@ -6,7 +6,13 @@ from pathlib import Path
 from typing import Any
 
 from vqbet_cli.artifacts.zoo import resolve_policy_path
-from vqbet_cli.models.policy import DEFAULT_INFERENCE_DTYPE, Policy, SamplingConfig, inference_dtype
+from vqbet_cli.models.policy import (
+    DEFAULT_INFERENCE_BACKEND,
+    DEFAULT_INFERENCE_DTYPE,
+    Policy,
+    SamplingConfig,
+    inference_dtype,
+)
 
 SAMPLING_FILE = "sampling.yaml"
 
@@ -26,6 +32,7 @@ def load_policy(
     sampling: SamplingConfig | None = None,
     checkpoint: int | str | None = None,
     dtype: str = DEFAULT_INFERENCE_DTYPE,
+    backend: str = DEFAULT_INFERENCE_BACKEND,
 ) -> Policy:
     """Load a trained policy (VQ-BeT with its tokenizer, or a baseline: the method its
     artefact records), checking every file against its manifest.
@@ -34,7 +41,8 @@ def load_policy(
     `checkpoint`: the policy as saved at that training step of a run directory instead, or
     "best": the best one periodic evaluation kept (`vqbet train --eval-every`).
     `dtype`: the inference dtype, "float64" (actions independent of the batch a row shares)
-    or "float32" (faster at batch 1; see INFERENCE_DTYPES).
+    or "float32" (the default; see INFERENCE_DTYPES). `backend`: where the sampling graph
+    runs, "auto", "torch" or "onnxruntime" (see INFERENCE_BACKENDS).
     """
     inference_dtype(dtype)  # an unknown name is refused before anything is read
     from vqbet_cli.artifacts.policy import (
@@ -62,4 +70,4 @@ def load_policy(
         ensure_code_usage(model, root)
     if (data := locate_data(info.get("data"), root)) is not None:
         info = {**info, "data": str(data)}
-    return Policy(model, {**info, "path": where}, sampling, device, dtype=dtype)
+    return Policy(model, {**info, "path": where}, sampling, device, dtype=dtype, backend=backend)

@@ -6,7 +6,15 @@ from typing import Any
 
 import typer
 
-from vqbet_cli.cli.common import DEFAULT_DTYPE, DTYPE_HELP, err, out, print_json
+from vqbet_cli.cli.common import (
+    BACKEND_HELP,
+    DEFAULT_BACKEND,
+    DEFAULT_DTYPE,
+    DTYPE_HELP,
+    err,
+    out,
+    print_json,
+)
 from vqbet_cli.cli.threads import use_threads, warn_if_busy_for_timing
 from vqbet_cli.models.methods import get_method, method_names
 
@@ -52,6 +60,7 @@ def benchmark(
         10, "--diffusion-steps", help="DDIM steps of the diffusion policies at inference."
     ),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
+    backend: str = typer.Option(DEFAULT_BACKEND, "--backend", help=BACKEND_HELP),
     precision: str = typer.Option(
         "fp32", "--precision", help="Training precision measured: fp32 or bf16 (autocast)."
     ),
@@ -85,7 +94,7 @@ def benchmark(
         raise UsageError("--diffusion-steps must be >= 1")
     if threads is not None:  # without it, the busy-machine note comes just before timing
         use_threads(threads)
-    reference = load_policy(policy, device=device, dtype=dtype)
+    reference = load_policy(policy, device=device, dtype=dtype, backend=backend)
     check_precision(precision, reference.device)
     subjects = {
         name: reference
@@ -104,9 +113,11 @@ def benchmark(
     for name, subject in subjects.items():
         err.print(f"measuring throughput and training of {name}", highlight=False)
         row: dict[str, Any] = {"params": parameter_count(subject.model), **latency[name]}
+        row["latency_backend"] = subject.active_backend
         if "gpt_forward_ms_p50" in row:
             row["act_over_gpt_forward"] = row["latency_ms_p50"] / row["gpt_forward_ms_p50"]
         row["batch64_actions_per_s"] = batch_throughput(subject)
+        row["batch64_backend"] = subject.active_backend
         row.update(training_speed(str(policy), name, device, threads, diffusion_steps, precision))
         results[name] = row
     base = results["vqbet"]
@@ -128,6 +139,7 @@ def benchmark(
         "threads": torch.get_num_threads(),
         "diffusion_steps": diffusion_steps,
         "inference_dtype": dtype,
+        "inference_backend": backend,
         # How latency was timed: each method's calls split into rounds taken in turn.
         "latency_protocol": {"calls": LATENCY_CALLS, "rounds": BLOCKS, "warmup": WARMUP},
         "train_precision": precision,

@@ -37,11 +37,17 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
-# models.policy.DEFAULT_INFERENCE_DTYPE, named here so that options need not import torch.
-DEFAULT_DTYPE = "float64"
+# models.policy.DEFAULT_INFERENCE_DTYPE and _BACKEND, named here so that options need not
+# import torch.
+DEFAULT_DTYPE = "float32"
 DTYPE_HELP = (
-    "Inference dtype: float64 (actions independent of the batch they share) or float32"
-    " (faster; batched and one-at-a-time actions then differ in their last bits)."
+    "Inference dtype: float32, or float64 (slower; actions independent of the batch they"
+    " share, so batched and one-at-a-time evaluation agree to the last bit)."
+)
+DEFAULT_BACKEND = "auto"
+BACKEND_HELP = (
+    "Where the sampling graph runs: torch (TorchScript), onnxruntime (the extra `onnx`), or"
+    " auto: onnxruntime for one environment in float32 on the CPU where installed, else torch."
 )
 MASK_HELP = "Sample only code combinations the training data used (VQ-BeT; default: the policy's)."
 GOALS_HELP = (

@@ -8,6 +8,8 @@ from typing import Any
 import typer
 
 from vqbet_cli.cli.common import (
+    BACKEND_HELP,
+    DEFAULT_BACKEND,
     DEFAULT_DTYPE,
     DTYPE_HELP,
     GOAL_DATA_HELP,
@@ -75,6 +77,7 @@ def deploy(
         1, "--threads", help="torch CPU threads (1: steadiest latency at batch 1)."
     ),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
+    backend: str = typer.Option(DEFAULT_BACKEND, "--backend", help=BACKEND_HELP),
     goals: str = typer.Option(None, "--goals", help=f"{GOALS_HELP} Simulated robots."),
     goal_data: Path = typer.Option(None, "--goal-data", help=GOAL_DATA_HELP),
     dry_run: bool = typer.Option(False, "--dry-run", help="Compute and log actions, send none."),
@@ -112,7 +115,11 @@ def deploy(
     elif action_horizon is not None:
         overrides = {"chunk_mode": "receding", "action_horizon": action_horizon}
     loaded = load_policy(
-        root, device=device, sampling=default_sampling(root, **overrides), dtype=dtype
+        root,
+        device=device,
+        sampling=default_sampling(root, **overrides),
+        dtype=dtype,
+        backend=backend,
     )
     commanded = _commanded_goals(loaded, robot, goals, goal_data, seed, episodes)
     bot = make_robot(robot, robot_config)
@@ -135,7 +142,11 @@ def deploy(
         if recording is not None and not recording.closed:
             recording.discard()
         raise
-    report = {**summary.as_dict(), "inference_dtype": dtype}
+    report = {
+        **summary.as_dict(),
+        "inference_dtype": dtype,
+        "inference_backend": loaded.active_backend,
+    }
     if json_out:
         print_json(report)
     else:

@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from vqbet_cli.cli.common import (
+    BACKEND_HELP,
+    DEFAULT_BACKEND,
     DEFAULT_DTYPE,
     DTYPE_HELP,
     GOAL_DATA_HELP,
@@ -80,6 +82,7 @@ def open_policy(
     env: str | None,
     checkpoint: int | None = None,
     dtype: str = DEFAULT_DTYPE,
+    backend: str = DEFAULT_BACKEND,
 ) -> tuple[Any, str, Path]:
     """The policy to run, its environment (the one named, else the policy's own) and where
     its evaluations go."""
@@ -95,7 +98,9 @@ def open_policy(
         raise UsageError("--checkpoint takes a training step of a --run")
     source: str | Path = policy if policy is not None else resolve_run(run)
     chosen = default_sampling(resolve_policy_path(source), **sampling)
-    loaded = load_policy(source, device=device, sampling=chosen, checkpoint=checkpoint, dtype=dtype)
+    loaded = load_policy(
+        source, device=device, sampling=chosen, checkpoint=checkpoint, dtype=dtype, backend=backend
+    )
     env = env or loaded.env
     if env is None:
         raise UsageError("the policy does not name its environment; pass --env")
@@ -147,6 +152,7 @@ def evaluate(
     ),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
+    backend: str = typer.Option(DEFAULT_BACKEND, "--backend", help=BACKEND_HELP),
     checkpoint: str = typer.Option(
         None,
         "--checkpoint",
@@ -210,10 +216,21 @@ def evaluate(
     check_goal_options(goals, goal_data)
     commander = None if goals is None else _goal_commander(goals, goal_data)
     if checkpoint == ALL:
-        _sweep(run, policy, env, options, sampling, device, dtype, as_json, since or 0, commander)
+        _sweep(
+            run,
+            policy,
+            env,
+            options,
+            sampling,
+            device,
+            (dtype, backend),
+            as_json,
+            since or 0,
+            commander,
+        )
         return
     step = parse_checkpoint(checkpoint)
-    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype)
+    loaded, env, eval_root = open_policy(run, policy, device, sampling, env, step, dtype, backend)
     options = dataclasses.replace(options, out=eval_root, checkpoint=step)
     if commander is not None:
         options = commander(loaded, env, options)
@@ -236,7 +253,7 @@ def _sweep(
     options: EvalOptions,
     sampling: dict[str, Any],
     device: str,
-    dtype: str,
+    inference: tuple[str, str],
     as_json: bool,
     since: int = 0,
     commander: Any = None,
@@ -268,7 +285,8 @@ def _sweep(
             options,
             sampling=sampling,
             device=device,
-            dtype=dtype,
+            dtype=inference[0],
+            backend=inference[1],
             announce=announce,
             since=since,
             goals=commander,

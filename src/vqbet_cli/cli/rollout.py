@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from vqbet_cli.cli.common import (
+    BACKEND_HELP,
+    DEFAULT_BACKEND,
     DEFAULT_DTYPE,
     DTYPE_HELP,
     GOAL_DATA_HELP,
@@ -63,6 +65,7 @@ def rollout(
     goal_data: Path = typer.Option(None, "--goal-data", help=GOAL_DATA_HELP),
     threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
     dtype: str = typer.Option(DEFAULT_DTYPE, "--dtype", help=DTYPE_HELP),
+    backend: str = typer.Option(DEFAULT_BACKEND, "--backend", help=BACKEND_HELP),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
     from vqbet_cli.artifacts.files import ensure_writable_target
@@ -84,7 +87,7 @@ def rollout(
             raise UsageError("--size must be >= 16 pixels")
     sampling = sampling_options(temperature, chunk_mode, None, sample_seed, mask_dead_codes)
     check_goal_options(goals, goal_data)
-    loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype)
+    loaded, env, _ = open_policy(run, policy, device, sampling, env, dtype=dtype, backend=backend)
     seeds = list(range(seed, seed + episodes))
     commanded = None
     if goals is not None:

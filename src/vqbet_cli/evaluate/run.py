@@ -136,15 +136,19 @@ def evaluate_policy(
     metrics["policy_s"] = round(timing.policy_s, 2)
     metrics["env_s"] = round(timing.env_s, 2)
     metrics["batch"], metrics["workers"] = batch, options.workers
+    # The episodes' backend: the latency measurement below runs one row, perhaps elsewhere.
+    backend = policy.active_backend
     if options.latency:
         goal = options.goals[0] if options.goals else None
         metrics.update(measure_latency(policy, env, options.seed, goal=goal))
+        metrics["latency_backend"] = policy.active_backend
     if options.goals is not None:
         metrics["goals"] = {"from": options.goals_from, "count": len(options.goals)}
     metrics["policy"] = policy.info.get("path")
     metrics["policy_hash"] = policy.info.get("content_hash")
     metrics["sampling"] = vars(policy.sampling)
     metrics["inference_dtype"] = policy.dtype_name
+    metrics["inference_backend"] = backend
     metrics["command"] = options.command if options.command is not None else _command_line()
     metrics["per_episode"] = [e.summary() for e in episodes]
     folder = None

@@ -17,7 +17,7 @@ from typing import Any
 
 from vqbet_cli.evaluate.rollouts import Progress
 from vqbet_cli.evaluate.run import EvalOptions, Note, evaluate_policy, find_data_side
-from vqbet_cli.models.policy import DEFAULT_INFERENCE_DTYPE
+from vqbet_cli.models.policy import DEFAULT_INFERENCE_BACKEND, DEFAULT_INFERENCE_DTYPE
 
 # (index from 1, how many, the checkpoint) before each evaluation; returns its progress hook.
 Announce = Callable[[int, int, "int | str"], "Progress | None"]
@@ -52,6 +52,7 @@ def sweep_checkpoints(
     sampling: dict[str, Any],
     device: str = "cpu",
     dtype: str = DEFAULT_INFERENCE_DTYPE,
+    backend: str = DEFAULT_INFERENCE_BACKEND,
     announce: Announce | None = None,
     note: Note | None = None,
     since: int = 0,
@@ -81,7 +82,7 @@ def sweep_checkpoints(
     data_side, metric, each = None, None, options
     for index, checkpoint in enumerate(checkpoints):
         start = time.perf_counter()
-        policy = load_policy(run, device, chosen, checkpoint, dtype)
+        policy = load_policy(run, device, chosen, checkpoint, dtype, backend)
         if env is None:
             env = policy.env
             if env is None:

@@ -48,12 +48,36 @@ class SamplingConfig:
             raise UsageError(f"action horizon must be between 1 and the chunk length {chunk}")
 
 
-# Inference runs in float64 by default: a row's result then does not depend, to float32
-# precision, on how many other rows share its batch (float32 matmuls round differently per
-# batch shape), so batched and one-at-a-time evaluation give the same actions. float32 is
-# the faster choice where that does not matter (one robot, one environment).
+# Inference runs in float32 by default. float64 makes a row's result independent, to
+# float32 precision, of how many other rows share its batch (float32 matmuls round
+# differently per batch shape), so batched and one-at-a-time evaluation give the same
+# actions: the choice for checks of that (`--dtype float64`), not for robots.
 INFERENCE_DTYPES = {"float64": torch.float64, "float32": torch.float32}
-DEFAULT_INFERENCE_DTYPE = "float64"
+DEFAULT_INFERENCE_DTYPE = "float32"
+# Where the sampling graph runs: TorchScript ("torch"), onnxruntime, or "auto": onnxruntime
+# for one row (act(), a robot, `--batch 1`) in float32 on the CPU where it is installed,
+# TorchScript for batches (whose matrix products hide the per-operator cost onnxruntime
+# saves, and whose any-size graph takes onnxruntime's exporter long to build).
+INFERENCE_BACKENDS = ("auto", "torch", "onnxruntime")
+DEFAULT_INFERENCE_BACKEND = "auto"
+
+
+def check_backend(name: str, dtype: torch.dtype, device: torch.device) -> None:
+    """A UsageError for an unknown backend or one that cannot serve this dtype and device."""
+    if name not in INFERENCE_BACKENDS:
+        raise UsageError(
+            f"unknown inference backend {name!r}; choose one of {', '.join(INFERENCE_BACKENDS)}"
+        )
+    if name != "onnxruntime":
+        return
+    from vqbet_cli.models import onnx_graph
+
+    if dtype != torch.float32 or device.type != "cpu":
+        raise UsageError("the onnxruntime backend runs float32 on the CPU; use --backend torch")
+    if not onnx_graph.available():
+        raise UsageError(
+            "the onnxruntime backend needs the optional extra: pip install 'vqbet-cli[onnx]'"
+        )
 
 
 def inference_dtype(name: str) -> torch.dtype:
@@ -89,12 +113,15 @@ class Policy:
         device: str = "cpu",
         fast: bool = True,
         dtype: str = DEFAULT_INFERENCE_DTYPE,
+        backend: str = DEFAULT_INFERENCE_BACKEND,
     ) -> None:
         from vqbet_cli.device import resolve_device
         from vqbet_cli.models.observed import EncodedModel
 
         self.dtype = inference_dtype(dtype)
         self.device = resolve_device(device)
+        check_backend(backend, self.dtype, self.device)
+        self.backend = backend
         self._on_cpu = self.device.type == "cpu"
         # A policy over named parts (cameras, state) encodes each step's parts once into
         # features and keeps the window of features; its method's model reads those.
@@ -139,7 +166,9 @@ class Policy:
         self.last_codes: np.ndarray | None = None
         # `fast`: run the traced sampling graph (see `_graph`); False: the eager modules.
         self.fast = fast
-        self._traced: Any = None
+        # Built graphs by backend ("torch", "onnxruntime"); False where building failed.
+        self._graphs: dict[str, Any] = {}
+        self._rows_backend = "torch"  # the backend serving this batch's rows (`reset`)
         self._temperature = torch.tensor(
             self.sampling.temperature, dtype=self.dtype, device=self.device
         )
@@ -149,6 +178,20 @@ class Policy:
     def dtype_name(self) -> str:
         """The inference dtype's name: "float64" or "float32"."""
         return str(self.dtype).removeprefix("torch.")
+
+    @property
+    def active_backend(self) -> str:
+        """The backend that serves the current batch's predictions: "torch" or
+        "onnxruntime" (a graph onnxruntime could not build is served by torch)."""
+        if self._rows_backend == "onnxruntime" and self._graphs.get("onnxruntime") is False:
+            return "torch"
+        return self._rows_backend
+
+    @property
+    def compiled_graph(self) -> Any:
+        """The graph built for the current batch's backend, or None (not built yet, or the
+        eager modules serve)."""
+        return self._graphs.get(self.active_backend) or None
 
     @property
     def env(self) -> str | None:
@@ -168,6 +211,7 @@ class Policy:
         if len(keys) != batch_size:
             raise UsageError(f"reset got {len(keys)} keys for {batch_size} rows")
         self.batch_size = batch_size
+        self._rows_backend = self._backend_for(batch_size)
         self._rngs = [np.random.default_rng([self.sampling.seed, key]) for key in keys]
         # Uniforms are drawn from each row's generator UNIFORM_BLOCK predictions at a time:
         # the same stream as one draw per prediction, at a fraction of the per-step cost.
@@ -280,13 +324,26 @@ class Policy:
         # On the CPU even a no-op `.to()` costs microseconds per step.
         return tensor if self._on_cpu else tensor.to(self.device)
 
+    def _backend_for(self, rows: int) -> str:
+        """The backend a batch of `rows` rows runs on (fixed at `reset`: rows that drop out
+        later do not move the others to another backend)."""
+        if self.backend != "auto":
+            return self.backend
+        from vqbet_cli.models import onnx_graph
+
+        one_row_cpu32 = rows == 1 and self._on_cpu and self.dtype == torch.float32
+        return "onnxruntime" if one_row_cpu32 and onnx_graph.available() else "torch"
+
     def _graph(self) -> Any:
-        """The model's sampling path traced and frozen into one graph, built at the first
-        prediction: it computes what the eager modules compute (the same actions; tested),
-        with a fraction of their per-call Python cost. None where the model has no
-        such path or tracing fails, and the eager modules serve."""
-        if self._traced is None:
-            self._traced = False
+        """The model's sampling path traced and frozen into one graph (TorchScript or
+        onnxruntime), built at the first prediction: it computes what the eager modules
+        compute (the same actions; tested), with a fraction of their per-call Python cost.
+        None where the model has no such path or building fails, and the eager modules
+        serve; an onnxruntime graph that cannot be built falls back to TorchScript, unless
+        onnxruntime was asked for by name."""
+        backend = self._rows_backend
+        if backend not in self._graphs:
+            self._graphs[backend] = False
             if self.fast and hasattr(self.model, "sampling_graph"):
                 example = (
                     torch.from_numpy(self._history).to(self.device),
@@ -294,10 +351,20 @@ class Policy:
                     self._temperature,
                 )
                 try:
-                    self._traced = compile_for_inference(self.model.sampling_graph(), example)
-                except (RuntimeError, TypeError, ValueError):
-                    self._traced = False
-        return self._traced or None
+                    self._graphs[backend] = compile_for_inference(
+                        self.model.sampling_graph(), example, backend=backend
+                    )
+                except (RuntimeError, TypeError, ValueError) as error:
+                    if self.backend == "onnxruntime":
+                        raise UsageError(
+                            f"onnxruntime cannot run this policy's sampling graph"
+                            f" ({type(error).__name__}); use --backend torch"
+                        ) from error
+        graph = self._graphs[backend]
+        if graph is False and backend == "onnxruntime":
+            self._rows_backend = "torch"
+            return self._graph()
+        return graph or None
 
     def _refuse_named_parts(self, obs: Any) -> None:
         """An environment whose observation has named parts (cameras, state) cannot feed a

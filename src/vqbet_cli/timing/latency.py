@@ -62,7 +62,8 @@ def _encoder_call(policy: Any, step: Any) -> Callable[[], Any] | None:
 
 def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
     """The GPT's pass as sampling runs it (the last position's features; the policy's
-    dtype; compiled like its sampling graph when that is on), on one fixed window."""
+    dtype; compiled like its sampling graph when that is on, on the same backend), on one
+    fixed window."""
     gpt = getattr(policy.model, "gpt", None)
     if gpt is None:
         return None
@@ -72,7 +73,7 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
         normalised = policy.model.obs_normalizer(window[None].to(policy.device, policy.dtype))
         runner: Any = LastFeatures(gpt).eval()
         if policy.fast:
-            runner = compile_for_inference(runner, (normalised,))
+            runner = compile_for_inference(runner, (normalised,), backend=policy.active_backend)
     return lambda: runner(normalised)
 
 

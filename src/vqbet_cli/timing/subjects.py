@@ -37,7 +37,9 @@ def baseline_policy(name: str, reference: Policy, device: str, diffusion_steps: 
     # (receding horizon would hide a diffusion prediction behind the steps that reuse it).
     sampling = SamplingConfig(chunk_mode="average")
     info = {"env": reference.env, "method": name}
-    return Policy(model, info, sampling, device, dtype=reference.dtype_name)
+    return Policy(
+        model, info, sampling, device, dtype=reference.dtype_name, backend=reference.backend
+    )
 
 
 def subject_policy(policy_path: str, name: str, device: str, diffusion_steps: int) -> Policy:

@@ -44,6 +44,9 @@ _NOT_METRICS = ("env", "episodes", "seed0", "success_rate")
 # Writes `model`, as it is at `step`, to policy/best/ with its evaluation record.
 SaveBest = Callable[[VQBeT, int, dict[str, Any]], None]
 
+# The inference dtype of the evaluations during training (see `PeriodicEvaluation`).
+TRAINING_EVAL_DTYPE = "float64"
+
 
 def evaluation_env(env: str | None) -> str:
     """The registered environment periodic evaluation runs in; refused before training."""
@@ -202,7 +205,11 @@ class PeriodicEvaluation:
         began = time.perf_counter()
         with training_state_kept(self.model):
             info = {"env": self.env, "checkpoint": step, "path": f"{self.run}@step{step}"}
-            policy = Policy(self.model, info, replace(self.sampling), self.device)
+            # float64, as before float32 became the default: a resumed run's evaluations
+            # are comparable with the ones it made before, and none depends on the batch.
+            policy = Policy(
+                self.model, info, replace(self.sampling), self.device, dtype=TRAINING_EVAL_DTYPE
+            )
             summary = evaluate_policy(policy, self.env, options).summary
             record = eval_record(step, summary, self.metric)
             if self.best is None or record["value"] > self.best["value"]:

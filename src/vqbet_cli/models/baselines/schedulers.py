@@ -65,6 +65,10 @@ class NoiseSchedule:
         self.alphas_cumprod = torch.cumprod(self.alphas, dim=0)
         self.train_steps = len(self.betas)
         self.clip_sample = clip_sample  # 0 = predicted x0 is left unclipped
+        # The reverse updates read the schedule as Python floats (the same float64 values):
+        # a graph exporter then sees constants, not reads of a tensor.
+        self._abars = self.alphas_cumprod.tolist()
+        self._betas = self.betas.tolist()
 
     def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) noise, for per-row timesteps t (B,)."""
@@ -81,7 +85,7 @@ class NoiseSchedule:
 
     def _abar(self, t: int) -> float:
         # Before the first step (t = -1) the sample is clean: alpha_bar is one.
-        return float(self.alphas_cumprod[t]) if t >= 0 else 1.0
+        return self._abars[t] if t >= 0 else 1.0
 
     def predict_x0(self, eps: torch.Tensor, t: int, x: torch.Tensor) -> torch.Tensor:
         """The clean sample implied by x_t and the predicted noise (clipped if configured)."""
@@ -94,7 +98,7 @@ class NoiseSchedule:
     def posterior(self, x0: torch.Tensor, t: int, x: torch.Tensor) -> tuple[torch.Tensor, float]:
         """Mean and variance of q(x_{t-1} | x_t, x0) (DDPM eq. 7; "fixed small" variance)."""
         abar, abar_prev = self._abar(t), self._abar(t - 1)
-        beta = float(self.betas[t])
+        beta = self._betas[t]
         mean_x0 = math.sqrt(abar_prev) * beta / (1 - abar)
         mean_xt = math.sqrt(1 - beta) * (1 - abar_prev) / (1 - abar)
         variance = max(beta * (1 - abar_prev) / (1 - abar), 1e-20)

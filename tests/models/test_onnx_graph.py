@@ -1,0 +1,120 @@
+"""The onnxruntime backend: the same codes as TorchScript, the normal quantile it lacks, and
+how `auto` chooses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import vqbet_cli
+from vqbet_cli.errors import UsageError
+from vqbet_cli.models import compiled, onnx_graph
+from vqbet_cli.models.compiled import compile_for_inference
+from vqbet_cli.models.onnx_graph import OnnxGraph
+
+pytestmark = pytest.mark.skipif(not onnx_graph.available(), reason="the extra `onnx`")
+
+
+class _Quantile(nn.Module):
+    def forward(self, u: torch.Tensor) -> torch.Tensor:
+        return torch.special.ndtri(u)
+
+
+def test_the_exported_normal_quantile_matches_torch_in_the_centre_and_both_tails() -> None:
+    u = torch.cat([torch.linspace(1e-6, 1 - 1e-6, 4001), torch.tensor([1e-7, 0.02, 0.98])])
+    graph = OnnxGraph(_Quantile(), (u[None],), threads=1)
+    got, want = graph(u[None])[0], torch.special.ndtri(u.double()).float()
+    np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=2e-6, atol=2e-6)
+
+
+def _windows(policy, rows: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    mean, std = policy.model.obs_normalizer.mean, policy.model.obs_normalizer.std
+    obs = mean + std * torch.randn(rows, policy.obs_window, policy.obs_dim, generator=g)
+    return obs.float(), torch.rand(rows, policy.n_random, generator=g), torch.tensor(1.0)
+
+
+def test_onnxruntime_gives_torchscripts_codes_at_batch_1_and_at_other_batch_sizes() -> None:
+    policy = vqbet_cli.load_policy("zoo:pusht", backend="torch")
+    module = policy.model.sampling_graph()
+    script = compile_for_inference(module, _windows(policy, 1, 0), backend="torch")
+    ort = compile_for_inference(module, _windows(policy, 1, 0), backend="onnxruntime")
+    for rows, seed in ((1, 1), (1, 2), (7, 3), (3, 4)):  # the any-rows graph serves 7 and 3
+        inputs = _windows(policy, rows, seed)
+        (a_chunks, a_codes), (b_chunks, b_codes) = script(*inputs), ort(*inputs)
+        assert b_chunks.shape == a_chunks.shape and b_codes.dtype == a_codes.dtype
+        np.testing.assert_array_equal(b_codes.numpy(), a_codes.numpy())
+        np.testing.assert_allclose(b_chunks.numpy(), a_chunks.numpy(), atol=1e-4)
+
+
+def test_auto_takes_onnxruntime_for_one_row_and_torch_for_a_batch_and_keeps_it() -> None:
+    policy = vqbet_cli.load_policy("zoo:pusht")
+    assert policy.backend == "auto" and policy.dtype_name == "float32"
+    obs = np.zeros(policy.obs_dim, dtype=np.float32)
+    policy.act(obs)
+    assert policy.active_backend == "onnxruntime" and policy.compiled_graph is not None
+    policy.reset(4)
+    policy.act_batch(np.zeros((4, policy.obs_dim), dtype=np.float32))
+    assert policy.active_backend == "torch"
+    policy.keep_rows([2])  # rows dropping out do not move the rest to another backend
+    policy.act_batch(np.zeros((1, policy.obs_dim), dtype=np.float32))
+    assert policy.active_backend == "torch"
+    # float64 always runs TorchScript.
+    exact = vqbet_cli.load_policy("zoo:pusht", dtype="float64")
+    exact.act(obs)
+    assert exact.active_backend == "torch"
+
+
+def test_a_graph_onnxruntime_cannot_build_falls_back_to_torch_unless_asked_for(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    real = compiled.compile_for_inference
+
+    def refuse_onnx(module, example, optimize=True, backend="torch"):
+        if backend == "onnxruntime":
+            raise RuntimeError("no ONNX function for this operator")
+        return real(module, example, optimize, backend)
+
+    monkeypatch.setattr("vqbet_cli.models.policy.compile_for_inference", refuse_onnx)
+    obs = np.zeros(20, dtype=np.float32)
+    auto = vqbet_cli.load_policy("zoo:pusht")
+    reference = vqbet_cli.load_policy("zoo:pusht", backend="torch")
+    for _ in range(3):
+        np.testing.assert_array_equal(auto.act(obs), reference.act(obs))
+    assert auto.active_backend == "torch"
+    named = vqbet_cli.load_policy("zoo:pusht", backend="onnxruntime")
+    with pytest.raises(UsageError, match="onnxruntime cannot run"):
+        named.act(obs)
+
+
+def test_backends_that_cannot_serve_are_refused_in_one_line() -> None:
+    with pytest.raises(UsageError, match="unknown inference backend"):
+        vqbet_cli.load_policy("zoo:pusht", backend="tensorrt")
+    with pytest.raises(UsageError, match="float32 on the CPU"):
+        vqbet_cli.load_policy("zoo:pusht", dtype="float64", backend="onnxruntime")
+
+
+def test_the_cli_refuses_an_unknown_backend(cli) -> None:
+    result = cli("eval", "--policy", "zoo:pusht", "--episodes", "1", "--backend", "tvm")
+    assert result.code != 0 and result.stderr.count("\n") == 1
+    assert "unknown inference backend" in result.stderr
+
+
+@pytest.mark.parametrize("name", ["diffusion-t", "c-beso"])
+def test_a_diffusion_policy_with_its_normal_noise_runs_on_onnxruntime(name: str) -> None:
+    from vqbet_cli.timing.subjects import baseline_policy
+
+    reference = vqbet_cli.load_policy("zoo:pusht")  # the baselines take its backend, auto
+    onnx_policy = baseline_policy(name, reference, "cpu", diffusion_steps=2)
+    torch_policy = baseline_policy(name, reference, "cpu", diffusion_steps=2)
+    torch_policy.backend = "torch"
+    torch_policy.model.load_state_dict(onnx_policy.model.state_dict())
+    obs = np.linspace(0, 100, onnx_policy.obs_dim, dtype=np.float32)
+    for policy in (onnx_policy, torch_policy):
+        policy.reset(1)
+    got = [onnx_policy.act(obs) for _ in range(3)]
+    want = [torch_policy.act(obs) for _ in range(3)]
+    assert onnx_policy.active_backend == "onnxruntime" and torch_policy.active_backend == "torch"
+    np.testing.assert_allclose(np.stack(got), np.stack(want), rtol=1e-4, atol=1e-4)
