@@ -11,9 +11,12 @@ weight times as many tokens as the pass gives it, run one after another (eager, 
 their call overhead): the floor that the rest of the network, the heads and the policy's
 bookkeeping sit on. `--inductor` also times the GPT's pass through `torch.compile` (its
 compilation, tens of seconds, is not timed).
-`--dtype float32` times all of it in float32 instead of the default float64 (the policy
-loaded with `dtype="float32"`, as `--dtype float32` on the command line does). Prints one
-JSON object.
+`--dtype float32` times all of it in float32 instead of float64 (the policy loaded with
+`dtype="float32"`, as `--dtype float32` on the command line does); in float32 with the
+extra `onnx`, the sampling graph and the GPT's pass are also timed on onnxruntime (as
+`--backend onnxruntime` runs them, and the graph's bare `session.run` without the wrapper
+that takes and gives tensors), and `act()` runs on the policy's default backend (auto:
+onnxruntime at batch 1). Prints one JSON object.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vqbet_cli import load_policy
+from vqbet_cli.models import onnx_graph
 from vqbet_cli.models.compiled import compile_for_inference
 from vqbet_cli.models.gpt import GPT, LastFeatures
 from vqbet_cli.timing.measure import time_calls
@@ -52,6 +56,9 @@ def matrix_products(gpt: GPT, tokens: int, dtype: torch.dtype) -> Callable[[], N
             F.linear(x, w, b)
 
     return run
+
+
+ORT = "onnxruntime"
 
 
 def main() -> None:
@@ -86,6 +93,14 @@ def main() -> None:
         "gpt_forward": lambda: gpt(tokens),
         "gpt_matrix_products": matrix_products(model.gpt, policy.obs_window, dtype),
     }
+    if dtype == torch.float32 and onnx_graph.available():
+        onnx_sampling = compile_for_inference(model.sampling_graph(), example, backend=ORT)
+        onnx_gpt = compile_for_inference(LastFeatures(model.gpt), (tokens,), backend=ORT)
+        session, fed = onnx_sampling._session(True)
+        feeds = {name: example[i].numpy() for i, name in fed}
+        cases["sampling_graph_onnxruntime"] = lambda: onnx_sampling(*example)
+        cases["sampling_graph_onnxruntime_session_run"] = lambda: session.run(None, feeds)
+        cases["gpt_forward_onnxruntime"] = lambda: onnx_gpt(tokens)
     if args.inductor:
         with torch.no_grad():
             compiled = torch.compile(LastFeatures(model.gpt).eval())
@@ -98,6 +113,7 @@ def main() -> None:
                 seconds[name] += time_calls(call, 300, 50 if index == 0 else 10)
     result = {name: round(float(np.median(s)) * 1e3, 4) for name, s in seconds.items()}
     report = {"policy": args.policy, "threads": args.threads, "dtype": args.dtype}
+    report["act_backend"] = policy.active_backend
     print(json.dumps({**report, "ms_p50": result}))
 
 

@@ -19,10 +19,14 @@ class CausalSelfAttention(nn.Module):
         self.proj = nn.Linear(n_embd, n_embd)
         self.resid_drop = nn.Dropout(dropout)
 
-    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, last_only: bool = False, steps: int | None = None
+    ) -> torch.Tensor:
         """(B, T, C) -> (B, T, C); `last_only`: only the last position's output (B, 1, C),
-        which still attends to every position."""
-        b, t, c = x.shape  # (B, T, C)
+        which still attends to every position. With `steps`, x is flat, (B * steps, C), and
+        so is the output ((B, C) with `last_only`): see `GPT.last_features_flat`."""
+        flat = steps is not None
+        b, t, c = (x.shape[0] // steps, steps, x.shape[1]) if flat else x.shape
         # One view and one permute to (3, B, nh, T, hs): fewer ops than three of each.
         qkv = self.qkv(x).view(b, t, 3, self.n_head, c // self.n_head).permute(2, 0, 3, 1, 4)
         q, k, v = qkv.unbind(0)
@@ -32,7 +36,7 @@ class CausalSelfAttention(nn.Module):
         y = F.scaled_dot_product_attention(
             q, k, v, is_causal=not last_only, dropout_p=self.dropout if self.training else 0.0
         )  # (B, nh, T, hs)
-        y = y.transpose(1, 2).reshape(b, t, c)
+        y = y.transpose(1, 2).reshape((b * t, c) if flat else (b, t, c))
         return self.resid_drop(self.proj(y))
 
 
@@ -43,9 +47,15 @@ class Block(nn.Module):
         self.attn = CausalSelfAttention(n_embd, n_head, dropout)
         self.mlp = mlp([n_embd, 4 * n_embd, n_embd], output_dropout=dropout)
 
-    def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
-        attended = self.attn(self.ln1(x), last_only)
-        x = (x[:, -1:] if last_only else x) + attended
+    def forward(
+        self, x: torch.Tensor, last_only: bool = False, steps: int | None = None
+    ) -> torch.Tensor:
+        """(B, T, C) -> (B, T, C), or (B, 1, C) with `last_only`; flat with `steps` (see
+        CausalSelfAttention)."""
+        attended = self.attn(self.ln1(x), last_only, steps)
+        if last_only:
+            x = x.view(-1, steps, x.shape[-1])[:, -1] if steps is not None else x[:, -1:]
+        x = x + attended
         return x + self.mlp(self.ln2(x))
 
 
@@ -87,7 +97,21 @@ class GPT(nn.Module):
         """Features (B, n_embd) of the last position only: what predicting the next action
         needs. The last block then runs its projections and MLP on one position instead of
         T (8-10% of the network's time at batch 1 on zoo:pusht, docs/results.md)."""
-        return self.from_embedding(self.embed(tokens), last_only=True)[:, -1]
+        return self.last_features_flat(self.embed(tokens))
+
+    def last_features_flat(self, embedded: torch.Tensor) -> torch.Tensor:
+        """`from_embedding(embedded, last_only=True)[:, -1]` with the positions kept flat,
+        (B * T, n_embd), between the blocks: every projection is then one 2-D product.
+        The same arithmetic; an exported graph needs no reshapes around its products (a
+        third of zoo:pusht's onnxruntime nodes at batch 1 were such reshapes)."""
+        b, t, c = embedded.shape
+        if t > self.block_size:
+            raise ValueError(f"{t} tokens exceed the block size {self.block_size}")
+        x = self.drop(embedded + self.pos[:, :t]).reshape(b * t, c)
+        last = len(self.blocks) - 1
+        for index, block in enumerate(self.blocks):
+            x = block(x, index == last, steps=t)
+        return self.ln_f(x)
 
     def from_embedding(self, embedded: torch.Tensor, last_only: bool = False) -> torch.Tensor:
         """The network after its input projection: embedded tokens (B, T, n_embd) ->

@@ -14,11 +14,15 @@ import contextlib
 import io
 import logging
 import warnings
+from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 
 from vqbet_cli.errors import UsageError
+
+OPSET = 23
 
 
 def available() -> bool:
@@ -56,6 +60,38 @@ class OnnxGraph:
         outputs = session.run(None, {name: inputs[i].numpy() for i, name in fed})
         tensors = tuple(torch.from_numpy(o) for o in outputs)
         return tensors if len(tensors) > 1 else tensors[0]
+
+    def bound(self, inputs: Sequence[np.ndarray]) -> Callable[[], list[np.ndarray]]:
+        """A call of the graph on `inputs` (C-contiguous arrays of the example's dtypes,
+        which the caller updates in place between calls: the graph reads them where they
+        lie) that writes into output arrays and returns them (each call overwrites them).
+        The fastest way to call it at batch 1: no per-call conversion or allocation."""
+        import onnxruntime
+
+        session, fed = self._session(int(inputs[0].shape[0]) == 1)
+        first = session.run(None, {name: inputs[i] for i, name in fed})
+        outputs = [np.empty_like(array) for array in first]
+        binding = session.io_binding()
+        # The OrtValues share the arrays' memory; the closure keeps them alive.
+        values = [onnxruntime.OrtValue.ortvalue_from_numpy(inputs[i]) for i, _ in fed]
+        values += [onnxruntime.OrtValue.ortvalue_from_numpy(array) for array in outputs]
+        for (_, name), value in zip(fed, values, strict=False):
+            binding.bind_ortvalue_input(name, value)
+        for meta, value in zip(session.get_outputs(), values[len(fed) :], strict=True):
+            binding.bind_ortvalue_output(meta.name, value)
+        # The compiled session's own call skips the Python wrapper's per-call checks (for
+        # graph capture on WebGPU): about 40 us of zoo:pusht's 0.35 ms step.
+        native = getattr(session, "_sess", None), getattr(binding, "_iobinding", None)
+        if native[0] is not None and native[1] is not None:
+            run, bound = native[0].run_with_iobinding, native[1]
+        else:
+            run, bound = session.run_with_iobinding, binding
+
+        def call() -> list[np.ndarray]:
+            run(bound, None)
+            return outputs
+
+        return call
 
     def _session(self, one_row: bool) -> tuple[Any, list[tuple[int, str]]]:
         if one_row not in self._sessions:
@@ -99,6 +135,9 @@ def _export(
                 module,
                 example,
                 dynamo=True,
+                # Opset 23 has Attention: one node for scaled_dot_product_attention, about
+                # 15% off zoo:pusht's graph at batch 1 (its decomposition is ~10 nodes a layer).
+                opset_version=OPSET,
                 input_names=names,
                 dynamic_shapes=shapes,
                 custom_translation_table=_translations(),

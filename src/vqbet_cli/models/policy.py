@@ -168,6 +168,9 @@ class Policy:
         self.fast = fast
         # Built graphs by backend ("torch", "onnxruntime"); False where building failed.
         self._graphs: dict[str, Any] = {}
+        # An onnxruntime graph bound to this policy's buffers (`_run_bound`), and the
+        # history buffer it was bound to.
+        self._bound: tuple[np.ndarray, Any] | None = None
         self._rows_backend = "torch"  # the backend serving this batch's rows (`reset`)
         self._temperature = torch.tensor(
             self.sampling.temperature, dtype=self.dtype, device=self.device
@@ -284,6 +287,10 @@ class Policy:
         # no random numbers (BC) has nothing to sample, so the graph serves it always.
         use_graph = self.sampling.temperature > 0 or not self.n_random
         graph = self._graph() if use_graph else None
+        if graph is not None and hasattr(graph, "bound") and self._on_cpu:
+            chunks, codes = self._run_bound(graph)
+            self.last_codes = codes.copy()  # the buffer is the next prediction's too
+            return chunks
         if graph is not None:
             chunks, codes = graph(
                 history, self._no_uniforms if uniforms is None else uniforms, self._temperature
@@ -295,6 +302,18 @@ class Policy:
                 )
         self.last_codes = self._to_numpy(codes)
         return self._to_numpy(chunks)
+
+    def _run_bound(self, graph: Any) -> list[np.ndarray]:
+        """Chunks and codes from an onnxruntime graph bound to the history buffer and a
+        uniforms buffer (rebound when `reset` or `keep_rows` replace the history)."""
+        if self._bound is None or self._bound[0] is not self._history:
+            self._uniform_buffer = np.zeros((self.batch_size, self.n_random), np.float32)
+            temperature = np.asarray(self.sampling.temperature, dtype=np.float32)
+            call = graph.bound([self._history, self._uniform_buffer, temperature])
+            self._bound = (self._history, call)
+        if self.n_random:
+            self._uniform_buffer[:] = self._uniforms[self._uniform_row - 1]
+        return self._bound[1]()
 
     def _next_uniforms(self) -> torch.Tensor:
         """(B, n_random) uniforms for one prediction, drawn even at temperature 0 so each

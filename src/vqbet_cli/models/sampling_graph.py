@@ -112,7 +112,7 @@ class FusedSampling(nn.Module):
         self, obs: torch.Tensor, uniforms: torch.Tensor, temperature: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         embedded = F.linear(obs, self.embed_w, self.embed_b)
-        feats = self.model.gpt.from_embedding(embedded, last_only=True)[:, -1]  # (N, F)
+        feats = self.model.gpt.last_features_flat(embedded)  # (N, F)
         n = feats.shape[0]
         hidden = F.gelu(F.linear(feats, self.w1, self.b1))
         hidden = hidden.view(n, -1, self.hidden).transpose(0, 1)  # (heads, N, H)

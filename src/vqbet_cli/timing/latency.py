@@ -74,6 +74,8 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
         runner: Any = LastFeatures(gpt).eval()
         if policy.fast:
             runner = compile_for_inference(runner, (normalised,), backend=policy.active_backend)
+    if hasattr(runner, "bound"):  # onnxruntime: called the way the policy calls its graph
+        return runner.bound([normalised.numpy()])
     return lambda: runner(normalised)
 
 
