@@ -98,7 +98,7 @@ def test_backends_that_cannot_serve_are_refused_in_one_line() -> None:
 
 def test_the_cli_refuses_an_unknown_backend(cli) -> None:
     result = cli("eval", "--policy", "zoo:pusht", "--episodes", "1", "--backend", "tvm")
-    assert result.code != 0 and result.stderr.count("\n") == 1
+    assert result.code != 0 and result.stderr.count("\n") == 1, result.stderr
     assert "unknown inference backend" in result.stderr
 
 
@@ -118,3 +118,26 @@ def test_a_diffusion_policy_with_its_normal_noise_runs_on_onnxruntime(name: str)
     want = [torch_policy.act(obs) for _ in range(3)]
     assert onnx_policy.active_backend == "onnxruntime" and torch_policy.active_backend == "torch"
     np.testing.assert_allclose(np.stack(got), np.stack(want), rtol=1e-4, atol=1e-4)
+
+
+def test_act_on_onnxruntime_takes_torchscripts_codes_step_after_step() -> None:
+    ort_policy = vqbet_cli.load_policy("zoo:pusht")
+    script_policy = vqbet_cli.load_policy("zoo:pusht", backend="torch")
+    norm = script_policy.model.obs_normalizer
+    rng = np.random.default_rng(0)
+    for policy in (ort_policy, script_policy):
+        policy.reset(1, keys=[7])
+    same = []
+    for _ in range(12):
+        obs = (norm.mean + norm.std * torch.from_numpy(rng.standard_normal(20))).float()
+        a, b = ort_policy.act(obs.numpy()), script_policy.act(obs.numpy())
+        same.append(np.array_equal(ort_policy.last_codes, script_policy.last_codes))
+        if all(same):  # the same codes so far: the same actions to float32 rounding
+            np.testing.assert_allclose(a, b, atol=1e-3)
+    # A uniform within float32 rounding of a code's boundary may pick the neighbour.
+    assert sum(same) >= 11, same
+    assert ort_policy.active_backend == "onnxruntime"
+    # The codes are the policy's own: the graph's output buffer is the next step's too.
+    codes = ort_policy.last_codes
+    ort_policy.act(obs.numpy())
+    assert codes is not ort_policy.last_codes

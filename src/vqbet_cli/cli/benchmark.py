@@ -23,8 +23,9 @@ HELP = """Measure per-step latency, batch throughput, training speed and memory 
 All methods are measured in this one process, at the observation window, chunk and
 observation/action sizes of --policy (a trained VQ-BeT, by default zoo:pusht). The other
 methods are built untrained at those shapes: their speed does not depend on their weights.
-Every method runs as its policy does: its sampling path traced and frozen into one graph,
-in --dtype (float64 by default, as eval runs; float32 is the faster choice for one robot).
+Every method runs as its policy does: its sampling path as one graph, in --dtype (float32
+by default) on --backend (auto: onnxruntime for act() at batch 1 where the extra `onnx` is
+installed, TorchScript for batches; each row names the backend it ran on).
 Latency is the whole act() at batch 1 (p50, p99 of 500 calls after 50 of warm-up), timed
 in 10 rounds in which every method takes a turn of 50 calls, so that a slow spell of a
 shared machine lands on all methods alike and their ratios stay fair;

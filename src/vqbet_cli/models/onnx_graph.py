@@ -72,7 +72,9 @@ class OnnxGraph:
         first = session.run(None, {name: inputs[i] for i, name in fed})
         outputs = [np.empty_like(array) for array in first]
         binding = session.io_binding()
-        # The OrtValues share the arrays' memory; the closure keeps them alive.
+        # The OrtValues share the arrays' memory without holding the arrays: the closure
+        # keeps both alive (a freed input would be read as garbage).
+        arrays = list(inputs)
         values = [onnxruntime.OrtValue.ortvalue_from_numpy(inputs[i]) for i, _ in fed]
         values += [onnxruntime.OrtValue.ortvalue_from_numpy(array) for array in outputs]
         for (_, name), value in zip(fed, values, strict=False):
@@ -90,6 +92,9 @@ class OnnxGraph:
         def call() -> list[np.ndarray]:
             run(bound, None)
             return outputs
+
+        call.arrays = arrays  # type: ignore[attr-defined]
+        call.values = values  # type: ignore[attr-defined]
 
         return call
 

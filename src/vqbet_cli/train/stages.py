@@ -302,7 +302,7 @@ def train_policy(
     sampler = BatchSampler(
         len(windows), rank_batch_size(tcfg.batch_size, world, "train.batch_size"), tcfg.seed, world
     )
-    optimizer = _policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
+    optimizer = policy_optimizer(model, tcfg.lr, tcfg.weight_decay)
     out = Path(run) / POLICY
     # A method that trains with a moving average of its weights (Diffusion Policy) is
     # evaluated and saved as that average.
@@ -471,9 +471,15 @@ def weight_average(model: torch.nn.Module, mcfg: Any) -> WeightAverage | None:
     return WeightAverage(model, power, float(mcfg.ema_max_decay))
 
 
-def _policy_optimizer(
-    model: torch.nn.Module, lr: float, weight_decay: float
+def policy_optimizer(
+    model: torch.nn.Module,
+    lr: float,
+    weight_decay: float,
+    foreach: bool | None = None,
+    fused: bool | None = None,
 ) -> torch.optim.Optimizer:
+    """The policy stage's AdamW; `foreach` and `fused` pick torch's implementation (None:
+    torch's default), for benchmarks/performance/train_step.py."""
     # Decay matrices only; biases, norms and embeddings are left alone (nanoGPT's split).
     decay = [p for p in model.parameters() if p.requires_grad and p.dim() >= 2]
     no_decay = [p for p in model.parameters() if p.requires_grad and p.dim() < 2]
@@ -484,4 +490,6 @@ def _policy_optimizer(
         ],
         lr=lr,
         betas=(0.9, 0.95),
+        foreach=foreach,
+        fused=fused,
     )
