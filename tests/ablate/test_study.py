@@ -51,8 +51,10 @@ def test_an_arm_of_another_method_keeps_only_the_bases_sampling_seed(
     seen = {}
     real_load = policy_module.load_policy
 
-    def recording_load(path, device="cpu", sampling=None, checkpoint=None):
-        policy = real_load(path, device=device, sampling=sampling, checkpoint=checkpoint)
+    def recording_load(path, device="cpu", sampling=None, checkpoint=None, **inference):
+        policy = real_load(
+            path, device=device, sampling=sampling, checkpoint=checkpoint, **inference
+        )
         seen[Path(path).name] = policy.sampling
         return policy
 

@@ -75,7 +75,8 @@ def _gpt_forward_call(policy: Any, scale: Any) -> Callable[[], Any] | None:
         if policy.fast:
             runner = compile_for_inference(runner, (normalised,), backend=policy.active_backend)
     if hasattr(runner, "bound"):  # onnxruntime: called the way the policy calls its graph
-        return runner.bound([normalised.numpy()])
+        call = runner.bound([normalised.numpy()])
+        return lambda: call()[0]
     return lambda: runner(normalised)
 
 
