@@ -217,16 +217,7 @@ def evaluate(
     commander = None if goals is None else _goal_commander(goals, goal_data)
     if checkpoint == ALL:
         _sweep(
-            run,
-            policy,
-            env,
-            options,
-            sampling,
-            device,
-            (dtype, backend),
-            as_json,
-            since or 0,
-            commander,
+            run, policy, env, options, sampling, device, dtype, backend, as_json, since, commander
         )
         return
     step = parse_checkpoint(checkpoint)
@@ -253,9 +244,10 @@ def _sweep(
     options: EvalOptions,
     sampling: dict[str, Any],
     device: str,
-    inference: tuple[str, str],
+    dtype: str,
+    backend: str,
     as_json: bool,
-    since: int = 0,
+    since: int | None = None,
     commander: Any = None,
 ) -> None:
     """`--checkpoint all`: every kept checkpoint of the run (from step `since` on) on the
@@ -285,10 +277,10 @@ def _sweep(
             options,
             sampling=sampling,
             device=device,
-            dtype=inference[0],
-            backend=inference[1],
+            dtype=dtype,
+            backend=backend,
             announce=announce,
-            since=since,
+            since=since or 0,
             goals=commander,
         )
     if as_json:

@@ -102,8 +102,7 @@ class GPT(nn.Module):
     def last_features_flat(self, embedded: torch.Tensor) -> torch.Tensor:
         """`from_embedding(embedded, last_only=True)[:, -1]` with the positions kept flat,
         (B * T, n_embd), between the blocks: every projection is then one 2-D product.
-        The same arithmetic; an exported graph needs no reshapes around its products (a
-        third of zoo:pusht's onnxruntime nodes at batch 1 were such reshapes)."""
+        The same arithmetic; an exported graph needs no reshapes around its products."""
         b, t, c = embedded.shape
         if t > self.block_size:
             raise ValueError(f"{t} tokens exceed the block size {self.block_size}")

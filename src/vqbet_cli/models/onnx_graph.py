@@ -25,6 +25,9 @@ from vqbet_cli.errors import UsageError
 OPSET = 23
 
 
+MISSING = "the onnxruntime backend needs the optional extra: pip install 'vqbet-cli[onnx]'"
+
+
 def available() -> bool:
     """Whether onnxruntime and the exporter's onnxscript are installed."""
     try:
@@ -42,15 +45,12 @@ class OnnxGraph:
 
     def __init__(self, module: torch.nn.Module, example: tuple[torch.Tensor, ...], threads: int):
         if not available():
-            raise UsageError(
-                "the onnxruntime backend needs the optional extra: pip install 'vqbet-cli[onnx]'"
-            )
+            raise UsageError(MISSING)
         self.module = module.eval()
         self.example = example
         self.threads = threads
         self._sessions: dict[bool, Any] = {}  # one-row graph (True) and any-rows graph (False)
         self._names = [f"input{i}" for i in range(len(example))]
-        self.module_outputs = 0
         # Build the graph of the example's batch size now, so that export errors surface at
         # construction (where a caller can fall back) rather than at the first step.
         self._session(int(example[0].shape[0]) == 1)
@@ -82,7 +82,7 @@ class OnnxGraph:
         for meta, value in zip(session.get_outputs(), values[len(fed) :], strict=True):
             binding.bind_ortvalue_output(meta.name, value)
         # The compiled session's own call skips the Python wrapper's per-call checks (for
-        # graph capture on WebGPU): about 40 us of zoo:pusht's 0.35 ms step.
+        # graph capture on WebGPU), which cost a noticeable share of a batch-1 step.
         native = getattr(session, "_sess", None), getattr(binding, "_iobinding", None)
         if native[0] is not None and native[1] is not None:
             run, bound = native[0].run_with_iobinding, native[1]
@@ -140,8 +140,8 @@ def _export(
                 module,
                 example,
                 dynamo=True,
-                # Opset 23 has Attention: one node for scaled_dot_product_attention, about
-                # 15% off zoo:pusht's graph at batch 1 (its decomposition is ~10 nodes a layer).
+                # Opset 23 has Attention: one node for scaled_dot_product_attention instead of
+                # its decomposition into about ten a layer.
                 opset_version=OPSET,
                 input_names=names,
                 dynamic_shapes=shapes,

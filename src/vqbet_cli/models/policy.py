@@ -75,9 +75,7 @@ def check_backend(name: str, dtype: torch.dtype, device: torch.device) -> None:
     if dtype != torch.float32 or device.type != "cpu":
         raise UsageError("the onnxruntime backend runs float32 on the CPU; use --backend torch")
     if not onnx_graph.available():
-        raise UsageError(
-            "the onnxruntime backend needs the optional extra: pip install 'vqbet-cli[onnx]'"
-        )
+        raise UsageError(onnx_graph.MISSING)
 
 
 def inference_dtype(name: str) -> torch.dtype:
