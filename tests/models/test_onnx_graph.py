@@ -96,10 +96,24 @@ def test_backends_that_cannot_serve_are_refused_in_one_line() -> None:
         vqbet_cli.load_policy("zoo:pusht", dtype="float64", backend="onnxruntime")
 
 
-def test_the_cli_refuses_an_unknown_backend(cli) -> None:
-    result = cli("eval", "--policy", "zoo:pusht", "--episodes", "1", "--backend", "tvm")
+@pytest.mark.parametrize("command", ["eval", "rollout", "deploy", "benchmark"])
+@pytest.mark.parametrize(("flag", "value", "message"), [
+    ("--backend", "tvm", "unknown inference backend"),
+    ("--dtype", "float16", "unknown inference dtype"),
+])  # fmt: skip
+def test_the_cli_refuses_an_unknown_backend_or_dtype_in_one_line_on_a_busy_machine(
+    cli, run_queue, command, flag, value, message
+) -> None:
+    run_queue(5)  # every core taken: the threads note must not come before the refusal
+    extra = {
+        "eval": ["--episodes", "1"],
+        "rollout": ["--out", "x.zarr"],
+        "deploy": ["--robot", "sim"],
+    }
+    args = ["--policy", "zoo:pusht", *extra.get(command, ["--threads", "2"]), flag, value]
+    result = cli(command, *args)
     assert result.code != 0 and result.stderr.count("\n") == 1, result.stderr
-    assert "unknown inference backend" in result.stderr
+    assert message in result.stderr
 
 
 @pytest.mark.parametrize("name", ["diffusion-t", "c-beso"])
@@ -141,3 +155,47 @@ def test_act_on_onnxruntime_takes_torchscripts_codes_step_after_step() -> None:
     codes = ort_policy.last_codes
     ort_policy.act(obs.numpy())
     assert codes is not ort_policy.last_codes
+
+
+@pytest.mark.parametrize("name", ["zoo:pusht", "zoo:blockpush"])  # chunks of 5 and of 1
+def test_act_on_one_row_equals_the_batched_path_across_uniform_blocks_and_resets(name) -> None:
+    from vqbet_cli.models.policy import UNIFORM_BLOCK
+
+    fast, general = vqbet_cli.load_policy(name), vqbet_cli.load_policy(name)
+    norm = fast.model.obs_normalizer
+    rng = np.random.default_rng(1)
+    steps = UNIFORM_BLOCK + 20  # past the first block of uniforms
+    stream = norm.mean.numpy() + norm.std.numpy() * rng.standard_normal((steps, fast.obs_dim))
+    for episode in range(2):
+        for policy in (fast, general):
+            policy.reset(1, keys=[episode])
+        for t, obs in enumerate(stream[: steps if episode == 0 else 30]):
+            a = fast.act(obs)  # float64 observations: cast as the batched path casts them
+            b = general.act_batch(obs[None].astype(np.float32))[0]
+            assert a.dtype == b.dtype == np.float32
+            np.testing.assert_array_equal(a, b, err_msg=f"episode {episode} step {t}")
+            np.testing.assert_array_equal(fast.last_codes, general.last_codes)
+        assert fast._one_row is not None and general._one_row is not None
+
+
+def test_act_on_one_row_of_a_goal_conditioned_policy_reads_its_commanded_goal() -> None:
+    fast, general = (
+        vqbet_cli.load_policy("zoo:kitchen-goal"),
+        vqbet_cli.load_policy("zoo:kitchen-goal"),
+    )
+    rng = np.random.default_rng(2)
+    goals = rng.standard_normal((2, fast.goal_window, fast.obs_dim)).astype(np.float32)
+    obs = rng.standard_normal((6, fast.obs_dim)).astype(np.float32)
+    actions = []
+    for goal in goals:
+        for policy in (fast, general):
+            policy.reset(1)
+            policy.set_goals(goal[None])
+        for o in obs:
+            a = fast.act(o)
+            np.testing.assert_array_equal(a, general.act_batch(o[None])[0])
+        actions.append(a)
+    assert not np.array_equal(actions[0], actions[1])  # the goal reaches the graph
+    fast.reset(1)
+    with pytest.raises(UsageError, match="command a goal first"):
+        fast.act(obs[0])  # a reset forgets the goal, and the one-row step with it

@@ -94,7 +94,7 @@ def benchmark(
     if diffusion_steps < 1:
         raise UsageError("--diffusion-steps must be >= 1")
     if threads is not None:  # without it, the busy-machine note comes just before timing
-        use_threads(threads)
+        use_threads(threads, dtype, backend)
     reference = load_policy(policy, device=device, dtype=dtype, backend=backend)
     check_precision(precision, reference.device)
     subjects = {

@@ -107,7 +107,7 @@ def deploy(
     cfg.validate()
     # One thread by default: at batch 1 a small network gains nothing from intra-op
     # threads, and threads competing with other work on the CPU make latency spike.
-    use_threads(threads)
+    use_threads(threads, dtype, backend)
     root = resolve_policy_path(policy)
     overrides: dict[str, Any] = {}
     if action_horizon == 1:

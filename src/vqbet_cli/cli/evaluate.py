@@ -194,7 +194,7 @@ def evaluate(
     require_at_least(0, seed=seed, sample_seed=sample_seed, since=since)
     if since is not None and checkpoint != ALL:
         raise UsageError(f"--since takes --checkpoint {ALL}")
-    use_threads(threads)
+    use_threads(threads, dtype, backend)
     from vqbet_cli.artifacts.policy import parse_checkpoint
 
     if seed is None:

@@ -78,7 +78,7 @@ def rollout(
         raise UsageError("pass --out (an episode store), --video, or both")
     require_at_least(1, episodes=episodes)
     require_at_least(0, seed=seed, sample_seed=sample_seed)
-    use_threads(threads)
+    use_threads(threads, dtype, backend)
     if dest is not None:
         ensure_writable_target(dest, force)
     if video is not None:

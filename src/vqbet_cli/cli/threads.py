@@ -13,13 +13,19 @@ from vqbet_cli.cpu_load import busy_cores
 THREADS_HELP = "torch CPU threads (default: torch's)."
 
 
-def use_threads(threads: int | None) -> None:
+def use_threads(threads: int | None, dtype: str | None = None, backend: str | None = None) -> None:
     """Run torch on `threads` CPU threads; None keeps torch's default, with a note on stderr
     where other work already takes every core and that default is more than one thread.
-    The count does not pick the actions: it is left to the user rather than chosen here."""
+    The count does not pick the actions: it is left to the user rather than chosen here.
+    An inference `dtype` and `backend` are checked first: a command refused for its
+    options says only why."""
     import torch
 
     require_at_least(1, threads=threads)
+    if dtype is not None and backend is not None:
+        from vqbet_cli.models.policy import check_inference_names
+
+        check_inference_names(dtype, backend)
     if threads is not None:
         torch.set_num_threads(threads)
         return

@@ -62,12 +62,18 @@ INFERENCE_BACKENDS = ("auto", "torch", "onnxruntime")
 DEFAULT_INFERENCE_BACKEND = "auto"
 
 
+def check_inference_names(dtype: str, backend: str) -> None:
+    """A UsageError for an unknown inference dtype or backend name."""
+    inference_dtype(dtype)
+    if backend not in INFERENCE_BACKENDS:
+        raise UsageError(
+            f"unknown inference backend {backend!r}; choose one of {', '.join(INFERENCE_BACKENDS)}"
+        )
+
+
 def check_backend(name: str, dtype: torch.dtype, device: torch.device) -> None:
     """A UsageError for an unknown backend or one that cannot serve this dtype and device."""
-    if name not in INFERENCE_BACKENDS:
-        raise UsageError(
-            f"unknown inference backend {name!r}; choose one of {', '.join(INFERENCE_BACKENDS)}"
-        )
+    check_inference_names(str(dtype).removeprefix("torch."), name)
     if name != "onnxruntime":
         return
     from vqbet_cli.models import onnx_graph
@@ -169,6 +175,8 @@ class Policy:
         # An onnxruntime graph bound to this policy's buffers (`_run_bound`), and the
         # history buffer it was bound to.
         self._bound: tuple[np.ndarray, Any] | None = None
+        # act()'s step on that binding (`_one_row_step`), or None: the general path serves.
+        self._one_row: Any = None
         self._rows_backend = "torch"  # the backend serving this batch's rows (`reset`)
         self._temperature = torch.tensor(
             self.sampling.temperature, dtype=self.dtype, device=self.device
@@ -234,6 +242,7 @@ class Policy:
         self._queue = np.zeros((batch_size, self.chunk, self.action_dim), dtype=np.float64)
         self._queue_left = 0
         self._step = 0
+        self._one_row = None
 
     def set_goals(self, goals: np.ndarray) -> None:
         """Command each row's goal (goal-conditioned policies): (B, g, O) goal observations
@@ -268,6 +277,7 @@ class Policy:
         if self.last_codes is not None:
             self.last_codes = self.last_codes[index]
         self.batch_size = len(self._rngs)
+        self._one_row = None
 
     def _predict(self) -> np.ndarray:
         """Chunks (B, n, A) in environment units for the current history."""
@@ -309,18 +319,60 @@ class Policy:
             temperature = np.asarray(self.sampling.temperature, dtype=np.float32)
             call = graph.bound([self._history, self._uniform_buffer, temperature])
             self._bound = (self._history, call)
+            closed_loop = self.sampling.chunk_mode == "average"
+            if self.batch_size == 1 and self.encoder is None and closed_loop:
+                self._one_row = self._one_row_step(call)
         if self.n_random:
             self._uniform_buffer[:] = self._uniforms[self._uniform_row - 1]
         return self._bound[1]()
+
+    def _one_row_step(self, call: Any) -> Any:
+        """act() on one observation vector as one function over the bound graph: what
+        `act_batch` does for one row (history, uniforms, prediction, averaging), with its
+        checks and dispatch done once here rather than every step (at batch 1 they cost as
+        much as a fifth of a small model's step)."""
+        window = self._history[0, self.goal_window :]
+        uniforms = self._uniform_buffer[0]
+        sums = self._sums[0]
+        chunk = self.chunk
+
+        def step(obs: np.ndarray) -> np.ndarray:
+            if self._step == 0:
+                window[:] = obs
+            else:
+                window[:-1] = window[1:]
+                window[-1] = obs
+            if self.n_random:
+                if self._uniform_row == len(self._uniforms):
+                    self._draw_uniforms()
+                uniforms[:] = self._uniforms[self._uniform_row, 0]
+                self._uniform_row += 1
+            chunks, codes = call()
+            self.last_codes = codes.copy()
+            self._step += 1
+            if chunk == 1:
+                return chunks[0, 0].astype(np.float32)
+            np.add(sums, chunks[0], out=sums)
+            self._filled = min(self._filled + 1, chunk)
+            action = (sums[0] / self._filled).astype(np.float32)
+            sums[:-1] = sums[1:]
+            sums[-1] = 0.0
+            return action
+
+        return step
 
     def _next_uniforms(self) -> torch.Tensor:
         """(B, n_random) uniforms for one prediction, drawn even at temperature 0 so each
         row's stream advances the same way always."""
         if self._uniform_row == len(self._uniforms):
-            block = [rng.random((UNIFORM_BLOCK, self.n_random)) for rng in self._rngs]
-            self._use_uniforms(np.stack(block, axis=1))
+            self._draw_uniforms()
         self._uniform_row += 1
         return self._uniform_rows[self._uniform_row - 1]
+
+    def _draw_uniforms(self) -> None:
+        """The next block of every row's uniforms, served from its first prediction on."""
+        block = [rng.random((UNIFORM_BLOCK, self.n_random)) for rng in self._rngs]
+        self._use_uniforms(np.stack(block, axis=1))
 
     def _use_uniforms(self, block: np.ndarray, next_row: int = 0) -> None:
         """Serve uniforms from `block` (predictions, B, n_random) on, from row `next_row`;
@@ -470,6 +522,9 @@ class Policy:
         parts {part: one step's value} for a policy over parts."""
         if self.batch_size != 1:
             self.reset(1)
+        step = self._one_row
+        if step is not None and type(obs) is np.ndarray and obs.shape == (self.obs_dim,):
+            return step(obs)
         if self.encoder is not None and isinstance(obs, Mapping):
             return self.act_batch(observations.batched(obs))[0]
         self._refuse_named_parts(obs)
