@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -30,3 +31,10 @@ def checked_render_mode(render_mode: str | None) -> str | None:
     if render_mode not in (None, "rgb_array"):
         raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
     return render_mode
+
+
+def headless_mujoco() -> None:
+    """Let MuJoCo render through EGL on a machine without a display, unless the user chose
+    a backend. MuJoCo reads the choice when it is imported: call this before that."""
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")

@@ -22,13 +22,13 @@ mujoco < 3.12 (the newest release that works, 3.11, passes every kitchen test);
 from __future__ import annotations
 
 import itertools
-import os
 import sys
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from vqbet_cli.envs.options import headless_mujoco
 from vqbet_cli.errors import NotAvailableError
 
 TASKS = (
@@ -51,10 +51,7 @@ STATE_DIM = 30
 # The 30-number state inside gymnasium-robotics' 59-number observation.
 STATE_INDEX = np.r_[0:9, 18:39]
 FIRST_BAD_MUJOCO = (3, 12)
-# Headless machines render through EGL unless the user chose a backend (read by mujoco on
-# import, so it is set before anything imports it).
-if not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
+headless_mujoco()  # before anything imports mujoco
 # Every order of 4 distinct tasks, indexed: a completed episode's mode.
 ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(len(TASKS)), N_TASKS))
 _ORDER_INDEX = {order: i for i, order in enumerate(ORDERS)}
