@@ -1,7 +1,7 @@
 """UR3 BlockPush: a UR3 arm pushes two blocks into their goal circles, either block first.
 
 `scene` the MuJoCo model, `env` the simulator, `expert` the scripted oracle, `metrics` its
-metrics and outcome labels, `plot` its plot scene.
+metrics and outcome labels, `plot` its plot scene, `goals` its commanded orders.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from vqbet_cli.envs.spec import EnvSpec, LegendLine, PlotScene
-from vqbet_cli.envs.ur3blockpush import metrics, plot
+from vqbet_cli.envs.ur3blockpush import goals, metrics, plot
 
 
 def _env_class() -> type:
@@ -40,4 +40,5 @@ SPEC = EnvSpec(
     score="n_placed",
     headline=("blocks_mean", "p2", "mode_entropy_bits"),
     memory_mb=1.1,  # benchmarks/performance/env_memory.py: 1.1 MB per instance
+    goals=goals.GOALS,
 )

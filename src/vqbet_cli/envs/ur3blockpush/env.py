@@ -154,7 +154,8 @@ class UR3BlockPushEnv(gym.Env):
     """Gymnasium UR3 BlockPush with the 6-number observation (see the module docstring).
 
     reset(seed=S) draws the blocks from np.random.default_rng(S); reset(options={"state":
-    s}) starts from an 8-number `get_state` vector instead.
+    s}) starts from an 8-number `get_state` vector instead; options={"first": b} commands
+    block b first (goals.py), scored in info["commanded_placed"].
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -175,12 +176,16 @@ class UR3BlockPushEnv(gym.Env):
         self.target = np.array([*EFFECTOR_START, TIP_Z])
         self.placed: list[int] = []
         self._steps = 0
+        self._first: int | None = None  # the commanded first block (goals.py)
         self._renderer: Any = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        from vqbet_cli.envs.ur3blockpush.goals import first_block
+
+        self._first = first_block(options) if options and "first" in options else None
         state = start_state(options, STATE_DIM)
         if state is None:
             # A fresh generator per seed keeps a scene a function of its seed alone.
@@ -231,13 +236,19 @@ class UR3BlockPushEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         n_placed = len(self.placed)
-        return {
+        info = {
             "placed": list(self.placed),
             "n_placed": n_placed,
             "mode": self.placed[0] if self.placed else -1,
             "is_success": n_placed == 2,
             "blocks_in_goal_now": sum(self.in_goal()),
         }
+        if self._first is not None:
+            from vqbet_cli.envs.ur3blockpush.goals import commanded_placed
+
+            info["commanded_placed"] = commanded_placed(self._first, self.placed)
+            info["commanded_success"] = info["commanded_placed"] == 2
+        return info
 
     def get_state(self) -> np.ndarray:
         """The scene as STATE_DIM float64 numbers (block poses, effector target);

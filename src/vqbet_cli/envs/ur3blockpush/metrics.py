@@ -24,13 +24,20 @@ def ur3_metrics(episodes: Sequence[Any]) -> dict[str, Any]:
         if n == 2 and 0 <= mode < N_MODES:
             counts[mode] += 1
     n = len(episodes)
-    return {
+    metrics = {
         "blocks_mean": mean_interval(placed),
         "p1": proportion_interval(int((placed >= 1).sum()), n),
         "p2": proportion_interval(int((placed >= 2).sum()), n),
         "mode_counts": counts,
         "mode_entropy_bits": entropy_bits(counts),
     }
+    if episodes and all("commanded_placed" in e.final_info for e in episodes):
+        # A commanded order (goals.py): blocks placed in that order, of 2, and the share of
+        # episodes that placed both in it.
+        ordered = np.array([int(e.final_info["commanded_placed"]) for e in episodes], np.float64)
+        metrics["goal_blocks_mean"] = mean_interval(ordered)
+        metrics["goal_success_rate"] = proportion_interval(int((ordered >= 2).sum()), n)
+    return metrics
 
 
 def ur3_outcome(final_info: Mapping[str, Any]) -> str | None:

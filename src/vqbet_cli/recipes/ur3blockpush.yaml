@@ -1,0 +1,30 @@
+# UR3 BlockPush at the paper's size (VQ-BeT's hyper-parameter table): observation window 10,
+# action chunk 10, 16 codes per layer, latent 512, GPT 6 layers / 6 heads / 120 wide, beta
+# 0.1. The paper trains 300 epochs at lr 5.5e-5 on a GPU; here 10000 steps of batch 256
+# (about 30 epochs of 1000 oracle episodes) at Kitchen's lr 3e-4, evaluated while training
+# on seeds 200000.. to choose the checkpoint.
+tokenizer:
+  chunk: 10
+  layers: 2
+  codebook_size: 16
+  latent_dim: 512
+  hidden_dim: 128
+  steps: 3000
+  batch_size: 1024
+  holdout_fraction: 0.05
+policy:
+  obs_window: 10
+  n_layer: 6
+  n_head: 6
+  n_embd: 120
+  beta: 0.1
+  dropout: 0.0
+train:
+  steps: 10000
+  batch_size: 256
+  lr: 0.0003
+  checkpoint_every: 1000
+  keep_checkpoints: 10
+  eval_every: 2000
+  eval_episodes: 50
+  eval_seed: 200000

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The commands that make zoo:ur3blockpush, run from the repository root on a 2-core CPU: 1000
+# oracle demos with a little action noise (a tenth of the largest action), then the UR3
+# recipe at the paper's size (src/vqbet_cli/recipes/ur3blockpush.yaml), whose evaluations
+# while training (seeds 200000..) choose the checkpoint; the card's evaluation is on seeds
+# 100000..
+set -euo pipefail
+source zoo/lib.sh
+RUN=${RUN:-runs/ur3blockpush}
+DATA=runs/data/ur3blockpush-1000.zarr
+RECIPE=src/vqbet_cli/recipes/ur3blockpush.yaml
+
+if [[ ! -e $DATA ]]; then
+  vqbet data collect --env ur3blockpush --episodes 1000 --workers 2 --noise 0.1 --out "$DATA"
+fi
+vqbet train --stage all --data "$DATA" --run "$RUN" --config "$RECIPE" --device cpu
+STEP=${STEP:?set STEP to the checkpoint the evaluations while training chose}
+
+vqbet zoo add "$RUN" --checkpoint "$STEP" --name ur3blockpush --out zoo/ur3blockpush --force
+vqbet eval --policy zoo:ur3blockpush --env ur3blockpush --episodes 100 --seed 100000
+N100=$(latest_eval eval/zoo-ur3blockpush ur3blockpush 100000 100)
+
+COMMANDS=(
+  "vqbet data collect --env ur3blockpush --episodes 1000 --workers 2 --noise 0.1 --out $DATA"
+  "vqbet train --stage all --data $DATA --run $RUN --config $RECIPE --device cpu"
+  "vqbet zoo add $RUN --checkpoint $STEP --name ur3blockpush --out zoo/ur3blockpush --force"
+  "vqbet eval --policy zoo:ur3blockpush --env ur3blockpush --episodes 100 --seed 100000"
+)
+EVALS=("$N100")
+zoo_card "$RUN" zoo/ur3blockpush --checkpoint "$STEP" --name ur3blockpush \
+  --description "VQ-BeT on 1000 UR3 BlockPush oracle demos (2 orders), trained on a 2-core CPU"
