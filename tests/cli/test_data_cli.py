@@ -128,10 +128,10 @@ def test_nan_in_an_action(cli, tmp_path: Path) -> None:
 def test_unknown_env_name(cli, dp_store: Path) -> None:
     result = cli("data", "replay", dp_store, "--env", "pushq")
     _assert_clean_failure(result, code=2)
-    assert (
-        "unknown environment 'pushq' (known: blockpush, kitchen, pusht, pusht-2cam, pusht-image)"
-        in result.stderr
-    )
+    from vqbet_cli.envs.registry import env_names
+
+    assert "pusht" in env_names() and "blockpush" in env_names()
+    assert f"unknown environment 'pushq' (known: {', '.join(env_names())})" in result.stderr
 
 
 def test_unknown_format_and_dataset(cli, dp_store: Path, tmp_path: Path) -> None:
