@@ -27,6 +27,8 @@ class CausalSelfAttention(nn.Module):
         so is the output ((B, C) with `last_only`): see `GPT.last_features_flat`."""
         flat = steps is not None
         b, t, c = (x.shape[0] // steps, steps, x.shape[1]) if flat else x.shape
+        if flat and torch.onnx.is_in_onnx_export():
+            return self._exported(x, b, t, c, last_only)
         # One view and one permute to (3, B, nh, T, hs): fewer ops than three of each.
         qkv = self.qkv(x).view(b, t, 3, self.n_head, c // self.n_head).permute(2, 0, 3, 1, 4)
         q, k, v = qkv.unbind(0)
@@ -38,6 +40,18 @@ class CausalSelfAttention(nn.Module):
         )  # (B, nh, T, hs)
         y = y.transpose(1, 2).reshape((b * t, c) if flat else (b, t, c))
         return self.resid_drop(self.proj(y))
+
+    def _exported(self, x: torch.Tensor, b: int, t: int, c: int, last_only: bool) -> torch.Tensor:
+        """The flat form as ONNX's Attention takes it: queries, keys and values (B, T, C)
+        with the heads named, not laid out, so the graph has no transposes around it (at
+        batch 1 on onnxruntime, 10% of zoo:kitchen's GPT pass). Eval mode only."""
+        q, k, v = self.qkv(x).view(b, t, 3 * c).split(c, dim=-1)
+        if last_only:
+            q, t = q[:, -1:], 1
+        y = torch.onnx.ops.attention(
+            q, k, v, is_causal=not last_only, q_num_heads=self.n_head, kv_num_heads=self.n_head
+        )[0]
+        return self.proj(y.reshape(b * t, c))
 
 
 class Block(nn.Module):
