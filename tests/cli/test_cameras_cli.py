@@ -53,6 +53,7 @@ def test_a_two_camera_run_records_its_observation_spec(camera_run: Path) -> None
     assert metrics["training"]["steps"] == 300
 
 
+@pytest.mark.slow  # about 16 s
 def test_a_two_camera_policy_evaluates_rolls_out_and_deploys(
     cli, camera_run: Path, tmp_path: Path
 ) -> None:

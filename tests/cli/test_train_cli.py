@@ -398,7 +398,9 @@ train: {steps: 8, batch_size: 16, warmup_steps: 2, checkpoint_every: 4, log_ever
 """
 
 
-@pytest.mark.parametrize("method", ["diffusion-c", "diffusion-t"])
+@pytest.mark.parametrize(
+    "method", [pytest.param("diffusion-c", marks=pytest.mark.slow), "diffusion-t"]
+)
 def test_diffusion_policies_train_load_and_act_through_the_cli(
     cli, tmp_path: Path, tiny, method: str
 ) -> None:

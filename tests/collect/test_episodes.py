@@ -181,6 +181,7 @@ def test_mistakes_need_an_expert_that_can_make_them(tmp_path: Path) -> None:
     assert not (tmp_path / "x.zarr").exists()
 
 
+@pytest.mark.slow  # about 10 s
 def test_takeover_stores_only_the_experts_part(tmp_path: Path) -> None:
     from vqbet_cli.collect.takeover import Takeover
     from vqbet_cli.envs.blockpush.env import BlockPushEnv

@@ -247,6 +247,7 @@ def _predictions_in_steps(policy: object, steps: int) -> int:
     return calls
 
 
+@pytest.mark.slow  # about 20 s
 def test_executes_half_of_each_chunk_open_loop_by_default() -> None:
     from vqbet_cli.models.policy import Policy, SamplingConfig
 

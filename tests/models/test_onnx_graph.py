@@ -116,7 +116,7 @@ def test_the_cli_refuses_an_unknown_backend_or_dtype_in_one_line_on_a_busy_machi
     assert message in result.stderr
 
 
-@pytest.mark.parametrize("name", ["diffusion-t", "c-beso"])
+@pytest.mark.parametrize("name", ["diffusion-t", pytest.param("c-beso", marks=pytest.mark.slow)])
 def test_a_diffusion_policy_with_its_normal_noise_runs_on_onnxruntime(name: str) -> None:
     from vqbet_cli.timing.subjects import baseline_policy
 

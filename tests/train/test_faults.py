@@ -248,6 +248,7 @@ def _vqbet(*args: object) -> list[str]:
     return [sys.executable, "-m", "vqbet_cli", *map(str, args)]
 
 
+@pytest.mark.slow  # about 14 s; tests/test_signals.py covers SIGTERM in the default run
 def test_sigkill_and_resume_through_the_command_line_gives_the_same_weights(
     cli, tmp_path: Path, tiny_data: Path, tiny_config: Path
 ) -> None:
