@@ -329,8 +329,8 @@ class Policy:
     def _one_row_step(self, call: Any) -> Any:
         """act() on one observation vector as one function over the bound graph: what
         `act_batch` does for one row (history, uniforms, prediction, averaging), with its
-        checks and dispatch done once here rather than every step (at batch 1 they cost as
-        much as a fifth of a small model's step)."""
+        checks and dispatch done once here rather than every step (at batch 1 on a small
+        model they are a noticeable share of the step)."""
         window = self._history[0, self.goal_window :]
         uniforms = self._uniform_buffer[0]
         sums = self._sums[0]
