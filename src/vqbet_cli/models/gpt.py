@@ -43,8 +43,8 @@ class CausalSelfAttention(nn.Module):
 
     def _exported(self, x: torch.Tensor, b: int, t: int, c: int, last_only: bool) -> torch.Tensor:
         """The flat form as ONNX's Attention takes it: queries, keys and values (B, T, C)
-        with the heads named, not laid out, so the graph has no transposes around it (at
-        batch 1 on onnxruntime, 10% of zoo:kitchen's GPT pass). Eval mode only."""
+        with the heads named, not laid out, so the graph has no transposes around it.
+        Eval mode only."""
         q, k, v = self.qkv(x).view(b, t, 3 * c).split(c, dim=-1)
         if last_only:
             q, t = q[:, -1:], 1

@@ -65,15 +65,19 @@ DEFAULT_INFERENCE_BACKEND = "auto"
 def check_inference_names(dtype: str, backend: str) -> None:
     """A UsageError for an unknown inference dtype or backend name."""
     inference_dtype(dtype)
-    if backend not in INFERENCE_BACKENDS:
+    _check_backend_name(backend)
+
+
+def _check_backend_name(name: str) -> None:
+    if name not in INFERENCE_BACKENDS:
         raise UsageError(
-            f"unknown inference backend {backend!r}; choose one of {', '.join(INFERENCE_BACKENDS)}"
+            f"unknown inference backend {name!r}; choose one of {', '.join(INFERENCE_BACKENDS)}"
         )
 
 
 def check_backend(name: str, dtype: torch.dtype, device: torch.device) -> None:
     """A UsageError for an unknown backend or one that cannot serve this dtype and device."""
-    check_inference_names(str(dtype).removeprefix("torch."), name)
+    _check_backend_name(name)
     if name != "onnxruntime":
         return
     from vqbet_cli.models import onnx_graph
