@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The commands that make zoo:ur3blockpush, run from the repository root on a 2-core CPU: 1000
 # oracle demos with a little action noise (a tenth of the largest action), then the UR3
-# recipe at the paper's size (src/vqbet_cli/recipes/ur3blockpush.yaml), whose evaluations
-# while training (seeds 200000..) choose the checkpoint; the card's evaluation is on seeds
-# 100000..
+# recipe at the paper's size (src/vqbet_cli/recipes/ur3blockpush.yaml). The checkpoint is
+# chosen on seeds 200000..: 100 episodes for each of the second half's checkpoints, the best
+# blocks_mean among those that keep both orders (mode entropy >= 0.5 bits; on the first
+# build, step 6000 scored 1.91 but pushed block 1 first in 93 of 94 completed episodes).
+# The card's evaluation is on seeds 100000..
 set -euo pipefail
 source zoo/lib.sh
 RUN=${RUN:-runs/ur3blockpush}
@@ -14,7 +16,9 @@ if [[ ! -e $DATA ]]; then
   vqbet data collect --env ur3blockpush --episodes 1000 --workers 2 --noise 0.1 --out "$DATA"
 fi
 vqbet train --stage all --data "$DATA" --run "$RUN" --config "$RECIPE" --device cpu
-STEP=${STEP:?set STEP to the checkpoint the evaluations while training chose}
+vqbet eval --run "$RUN" --checkpoint all --since 6000 --env ur3blockpush --episodes 100 \
+  --seed 200000 --batch 50 --no-plots
+STEP=${STEP:?set STEP to the checkpoint chosen on seeds 200000.. above}
 
 vqbet zoo add "$RUN" --checkpoint "$STEP" --name ur3blockpush --out zoo/ur3blockpush --force
 vqbet eval --policy zoo:ur3blockpush --env ur3blockpush --episodes 100 --seed 100000
@@ -23,6 +27,7 @@ N100=$(latest_eval eval/zoo-ur3blockpush ur3blockpush 100000 100)
 COMMANDS=(
   "vqbet data collect --env ur3blockpush --episodes 1000 --workers 2 --noise 0.1 --out $DATA"
   "vqbet train --stage all --data $DATA --run $RUN --config $RECIPE --device cpu"
+  "vqbet eval --run $RUN --checkpoint all --since 6000 --env ur3blockpush --episodes 100 --seed 200000 --batch 50 --no-plots"
   "vqbet zoo add $RUN --checkpoint $STEP --name ur3blockpush --out zoo/ur3blockpush --force"
   "vqbet eval --policy zoo:ur3blockpush --env ur3blockpush --episodes 100 --seed 100000"
 )
