@@ -81,7 +81,7 @@ def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
     assert abs(evaluation["entropy_bits"] - data_bits) <= 0.25 * data_bits
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image"])
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush"])
 def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
     from vqbet_cli.artifacts.zoo_verify import verify_model
 
@@ -119,6 +119,12 @@ PINNED_ACTIONS = {
          [0.004398243, 0.031500347], [0.0029446795, 0.02916107]],
         [[-0.00038082188, 0.03038902], [-0.0022021323, 0.030352974],
          [-0.0051865061, 0.030275861], [-0.0094617363, 0.029380793]],
+    ],
+    "ur3blockpush": [  # moves of the effector's target, metres (10-step chunks averaged)
+        [[0.0081402967, -0.0033138874], [0.0064153266, -0.0050978223],
+         [0.0056816619, -0.0048465719], [0.0057651307, -0.0052551567]],
+        [[0.0018075787, -0.0034085109], [0.0086941039, -0.0020211292],
+         [0.0091455756, -0.002558585], [0.0085076177, -0.0035497621]],
     ],
     "kitchen": [  # joint velocities
         [
@@ -174,7 +180,7 @@ def closed_loop_actions(name: str, steps: int = 4) -> np.ndarray:
     return np.stack(actions, axis=1)
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image"])
+@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush"])
 def test_zoo_model_actions_are_pinned(name: str) -> None:
     # The first step's actions depend on the reset observations alone; later ones also on
     # the environment's response to the actions before.
@@ -207,11 +213,14 @@ def widened_band(interval: dict, episodes: int, top: float, z: float = 3.0) -> t
 #   2.115 .. 4; measured 2.6. The 10 runs of 10 in the card's 100 episodes: 2.6 .. 3.8.
 # - pusht-image, final coverage over 20 episodes, from the 500-episode 0.682 (0.651 ..
 #   0.713): band 0.447 .. 0.917 (slow: 35 s on the 2-core AMD EPYC).
+# - ur3blockpush, blocks placed of 2 over 20 episodes, from 1.88 (1.81 .. 1.95) over 100:
+#   band 1.64 .. 2; measured 1.80 (2026-12-22).
 CLOSED_LOOP = {
     "pusht": ("final_coverage", 20, 1.0),
     "pusht-image": ("final_coverage", 20, 1.0),
     "blockpush": ("p2", 20, 1.0),
     "kitchen": ("tasks_mean", 10, 4.0),
+    "ur3blockpush": ("blocks_mean", 20, 2.0),
 }
 
 
@@ -220,6 +229,7 @@ CLOSED_LOOP = {
     [
         "pusht",
         "blockpush",
+        "ur3blockpush",
         pytest.param("pusht-image", marks=pytest.mark.slow),
         pytest.param("kitchen", marks=pytest.mark.slow),
     ],

@@ -37,5 +37,6 @@ SPEC = EnvSpec(
     main_metric="goals_mean",
     score="n_reached",
     headline=("goals_mean", "p4", "order_entropy_bits"),
+    memory_mb=1.1,  # benchmarks/performance/env_memory.py: 1.1 MB per instance
     goals=goals.GOALS,
 )
