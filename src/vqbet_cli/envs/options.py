@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,22 @@ import numpy as np
 def start_state(options: dict[str, Any] | None, size: int) -> np.ndarray | None:
     """`options["state"]` as `size` finite float64 numbers, or None when not given."""
     return vector_option(options, "state", size)
+
+
+def reset_state(
+    options: dict[str, Any] | None,
+    size: int,
+    seed: int | None,
+    np_random: np.random.Generator,
+    sample: Callable[[np.random.Generator], np.ndarray],
+) -> np.ndarray:
+    """The state a reset starts from: `options["state"]` when given, else `sample` of a
+    fresh generator of `seed` (so a scene is a function of its seed alone), or of the
+    environment's own `np_random` when there is no seed."""
+    state = start_state(options, size)
+    if state is None:
+        state = sample(np.random.default_rng(seed) if seed is not None else np_random)
+    return state
 
 
 def vector_option(options: dict[str, Any] | None, name: str, size: int) -> np.ndarray | None:
@@ -24,6 +41,16 @@ def vector_option(options: dict[str, Any] | None, name: str, size: int) -> np.nd
     if value.shape != (size,) or not np.all(np.isfinite(value)):
         raise ValueError(f"options[{name!r}] must be {size} finite numbers")
     return value
+
+
+def checked_action(action: Any, size: int, what: str) -> np.ndarray:
+    """`action` as `size` float64 numbers; a ValueError naming `what` an action is (e.g. "a
+    BlockPush action is 2 finite numbers (dx, dy in metres)") for any other shape or for
+    NaN and infinities."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (size,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what}, got shape {a.shape}")
+    return a
 
 
 def checked_render_mode(render_mode: str | None) -> str | None:

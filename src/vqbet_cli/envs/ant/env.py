@@ -19,6 +19,7 @@ as the original task gives its policies.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Sequence
@@ -28,7 +29,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from vqbet_cli.envs.options import checked_render_mode, headless_mujoco, start_state
+from vqbet_cli.envs.options import (
+    checked_action,
+    checked_render_mode,
+    headless_mujoco,
+    reset_state,
+)
 
 headless_mujoco()  # before anything imports mujoco
 
@@ -127,12 +133,8 @@ class AntArenaEnv(gym.Env):
         from vqbet_cli.envs.ant.goals import commanded_goals
 
         self._commanded = commanded_goals(options) if options and "goals" in options else None
-        state = start_state(options, STATE_DIM)
-        if state is None:
-            # A fresh generator per seed keeps a start a function of its seed alone.
-            rng = np.random.default_rng(seed) if seed is not None else self.np_random
-            state = sample_start_state(rng, self.init_qpos)
-        self._set_state(state)
+        sample = functools.partial(sample_start_state, init_qpos=self.init_qpos)
+        self._set_state(reset_state(options, STATE_DIM, seed, self.np_random, sample))
         self._steps = 0
         self._update_reached()
         return self._observation(), self._info()
@@ -140,12 +142,8 @@ class AntArenaEnv(gym.Env):
     def step(
         self, action: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"an Ant action is {ACTION_DIM} finite motor commands in [-1, 1], got shape"
-                f" {a.shape}"
-            )
+        what = f"an Ant action is {ACTION_DIM} finite motor commands in [-1, 1]"
+        a = checked_action(action, ACTION_DIM, what)
         before = len(self.reached)
         self.data.ctrl[:] = np.clip(a, -1.0, 1.0)
         self.mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)

@@ -40,7 +40,7 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 
-from vqbet_cli.envs.options import checked_render_mode, start_state
+from vqbet_cli.envs.options import checked_action, checked_render_mode, reset_state
 
 OBS_FIELDS = [
     "block0_x",
@@ -284,11 +284,7 @@ class BlockPushEnv(gym.Env):
         from vqbet_cli.envs.blockpush.goals import assignment
 
         self._assignment = assignment(options) if options and "assignment" in options else None
-        state = start_state(options, OBS_DIM)
-        if state is None:
-            # A fresh generator per seed keeps a scene a function of its seed alone.
-            rng = np.random.default_rng(seed) if seed is not None else self.np_random
-            state = sample_start_state(rng)
+        state = reset_state(options, OBS_DIM, seed, self.np_random, sample_start_state)
         self.sim = BlockPushSim()
         self.sim.set_state(state)
         self.targets = state[6:12].reshape(2, 3).copy()
@@ -300,12 +296,8 @@ class BlockPushEnv(gym.Env):
     def step(
         self, action: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"a BlockPush action is {ACTION_DIM} finite numbers (dx, dy in metres), "
-                f"got shape {a.shape}"
-            )
+        what = f"a BlockPush action is {ACTION_DIM} finite numbers (dx, dy in metres)"
+        a = checked_action(action, ACTION_DIM, what)
         (x_lo, x_hi), (y_lo, y_hi) = WORKSPACE
         target = self.sim.target
         target[0] = min(max(target[0] + min(max(a[0], -MAX_ACTION), MAX_ACTION), x_lo), x_hi)

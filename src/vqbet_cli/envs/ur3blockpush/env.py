@@ -27,7 +27,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from vqbet_cli.envs.options import checked_render_mode, headless_mujoco, start_state
+from vqbet_cli.envs.options import (
+    checked_action,
+    checked_render_mode,
+    headless_mujoco,
+    reset_state,
+)
 from vqbet_cli.envs.ur3blockpush import scene
 
 headless_mujoco()  # before anything imports mujoco
@@ -186,11 +191,7 @@ class UR3BlockPushEnv(gym.Env):
         from vqbet_cli.envs.ur3blockpush.goals import first_block
 
         self._first = first_block(options) if options and "first" in options else None
-        state = start_state(options, STATE_DIM)
-        if state is None:
-            # A fresh generator per seed keeps a scene a function of its seed alone.
-            rng = np.random.default_rng(seed) if seed is not None else self.np_random
-            state = sample_start_state(rng)
+        state = reset_state(options, STATE_DIM, seed, self.np_random, sample_start_state)
         self.target = self.arm.set_state(state)
         self.placed = []
         self._steps = 0
@@ -200,12 +201,8 @@ class UR3BlockPushEnv(gym.Env):
     def step(
         self, action: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"a UR3 BlockPush action is {ACTION_DIM} finite numbers (dx, dy in metres),"
-                f" got shape {a.shape}"
-            )
+        what = f"a UR3 BlockPush action is {ACTION_DIM} finite numbers (dx, dy in metres)"
+        a = checked_action(action, ACTION_DIM, what)
         step = np.clip(a, -MAX_ACTION, MAX_ACTION)
         for axis, (low, high) in enumerate(WORKSPACE):
             self.target[axis] = min(max(self.target[axis] + step[axis], low), high)
