@@ -200,3 +200,16 @@ def test_sub_goals_mark_the_first_step_at_each_corner() -> None:
     np.testing.assert_array_equal(corners_reached(obs), [0, 1, 0, 0, 1, 0])
     with pytest.raises(ValueError, match="37"):
         corners_reached(np.zeros((3, 5)))
+
+
+def test_goal_metrics_on_hand_made_episodes() -> None:
+    def episode(reached: list[int], ordered: int, commanded: int = 2) -> SimpleNamespace:
+        info = {"n_reached": len(reached), "reached": reached, "mode": -1}
+        info |= {"commanded_reached": ordered, "commanded_success": ordered == commanded}
+        return SimpleNamespace(final_info=info)
+
+    metrics = ant_metrics([episode([2, 0, 1], 2), episode([0, 2], 0), episode([2], 1)])
+    assert metrics["goal_goals_mean"]["mean"] == pytest.approx(1.0)
+    assert metrics["goal_success_rate"]["mean"] == pytest.approx(1 / 3)
+    uncommanded = SimpleNamespace(final_info={})
+    assert "goal_goals_mean" not in ant_metrics([episode([2], 1), uncommanded])
