@@ -40,6 +40,19 @@ class PlotScene:
     legend: tuple[LegendLine, ...] = ()
 
 
+def first_steps(conditions: Any, steps: int) -> Any:
+    """A bool per step, true at the first step where each condition holds: `conditions`
+    are bool arrays (steps,), one per sub-goal (a goal reached, a task done); a condition
+    that never holds marks nothing. What a `GoalTask.subgoals` returns."""
+    import numpy as np
+
+    marked = np.zeros(steps, dtype=bool)
+    for condition in conditions:
+        if condition.any():
+            marked[int(np.argmax(condition))] = True
+    return marked
+
+
 @dataclass(frozen=True)
 class GoalTask:
     """How an environment is commanded a goal (goal-conditioned policies, docs/goals.md).

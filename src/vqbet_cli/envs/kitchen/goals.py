@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.envs.spec import GoalTask
+from vqbet_cli.envs.spec import GoalTask, first_steps
 
 MODE_META = "env_mode"
 
@@ -77,13 +77,12 @@ def tasks_reached(obs: Any) -> np.ndarray:
             f"kitchen sub-goals are read off ({STATE_DIM},) states, not {states.shape[1:]}"
         )
     indices, goals, threshold = task_definitions()
-    reached = np.zeros(len(states), dtype=bool)
-    for task, index in indices.items():
-        # The state is the full qpos (robot 9, objects 21): the task's indices read it directly.
-        done = np.linalg.norm(states[:, index] - goals[task], axis=1) < threshold
-        if done.any():
-            reached[int(np.argmax(done))] = True
-    return reached
+    # The state is the full qpos (robot 9, objects 21): the task's indices read it directly.
+    done = (
+        np.linalg.norm(states[:, index] - goals[task], axis=1) < threshold
+        for task, index in indices.items()
+    )
+    return first_steps(done, len(states))
 
 
 GOALS = GoalTask(

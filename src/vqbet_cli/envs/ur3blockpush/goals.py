@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from vqbet_cli.envs.spec import GoalTask
+from vqbet_cli.envs.spec import GoalTask, first_steps
 
 MODE_META = "env_mode"
 
@@ -60,12 +60,11 @@ def blocks_reached(obs: Any) -> np.ndarray:
     obs = np.asarray(obs, dtype=np.float64)
     if obs.ndim != 2 or obs.shape[1] != OBS_DIM:
         raise ValueError(f"UR3 BlockPush sub-goals are read off ({OBS_DIM},) observations")
-    reached = np.zeros(len(obs), dtype=bool)
-    for k, goal in enumerate(GOALS):
-        inside = np.hypot(*(obs[:, 2 + 2 * k : 4 + 2 * k] - np.asarray(goal)).T) <= GOAL_RADIUS
-        if inside.any():
-            reached[int(np.argmax(inside))] = True
-    return reached
+    inside = (
+        np.hypot(*(obs[:, 2 + 2 * k : 4 + 2 * k] - np.asarray(goal)).T) <= GOAL_RADIUS
+        for k, goal in enumerate(GOALS)
+    )
+    return first_steps(inside, len(obs))
 
 
 GOALS = GoalTask(
