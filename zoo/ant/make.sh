@@ -13,11 +13,9 @@ RECIPE=src/vqbet_cli/recipes/ant.yaml
 if [[ ! -e $DATA ]]; then
   vqbet data collect --env ant --episodes 1000 --workers 2 --noise 0.1 --out "$DATA"
 fi
-if [[ -e $RUN/policy/checkpoints ]]; then
-  vqbet train --stage gpt --run "$RUN" --resume --device cpu
-else
-  vqbet train --stage all --data "$DATA" --run "$RUN" --config "$RECIPE" --device cpu
-fi
+# An interrupted training goes on, exactly, with `vqbet train --stage gpt --run runs/ant
+# --resume --device cpu`; then run this script's lines after the training.
+vqbet train --stage all --data "$DATA" --run "$RUN" --config "$RECIPE" --device cpu
 vqbet eval --run "$RUN" --checkpoint all --since 6000 --env ant --episodes 100 --seed 200000 \
   --batch 50 --no-plots
 STEP=${STEP:?set STEP to the checkpoint chosen on seeds 200000.. above}

@@ -51,6 +51,7 @@ OBS_DIM = NQ + NV + 2 * N_GOALS
 STATE_DIM = NQ + NV + N_GOALS
 ORDERS: tuple[tuple[int, ...], ...] = tuple(itertools.permutations(range(N_GOALS)))
 _ORDER_INDEX = {order: i for i, order in enumerate(ORDERS)}
+_GOAL_XY = np.ravel(GOALS)  # the observation's last 8 numbers
 JOINT_NOISE = 0.1
 VELOCITY_NOISE = 0.1
 UPRIGHT_COS = 0.0  # the torso's z axis above the horizon
@@ -73,6 +74,7 @@ def order_mode(order: Sequence[int]) -> int:
     return _ORDER_INDEX.get(tuple(int(g) for g in order), -1)
 
 
+@functools.cache
 def ant_xml() -> str:
     """Gymnasium's Ant model, with the goals drawn as discs (no collisions) on the floor."""
     path = Path(gym.__file__).parent / "envs" / "mujoco" / "assets" / "ant.xml"
@@ -175,12 +177,11 @@ class AntArenaEnv(gym.Env):
                 self.reached.append(goal)
 
     def _observation(self) -> np.ndarray:
-        goals = np.asarray(GOALS, dtype=np.float64).ravel()
-        return np.concatenate([self.data.qpos, self.data.qvel, goals]).astype(np.float32)
+        return np.concatenate([self.data.qpos, self.data.qvel, _GOAL_XY]).astype(np.float32)
 
     def upright(self) -> bool:
         """Whether the torso's z axis points above the horizon."""
-        w, x, y, _ = self.data.qpos[3:7]
+        _, x, y, _ = self.data.qpos[3:7]
         return bool(1.0 - 2.0 * (x * x + y * y) > UPRIGHT_COS)
 
     def _info(self) -> dict[str, Any]:

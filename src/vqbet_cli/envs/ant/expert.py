@@ -8,7 +8,7 @@ the torso's frame by its yaw, so the gait walks any way without turning), and ea
 folds by `lift` during its swing half, around `ankle` radians; a PD law (kp, kd in command
 units per radian) tracks the joint targets. Its parameters came from a random search,
 `python benchmarks/experts/ant_gait_search.py --trials 400 --seed 1` (the fastest slowest
-direction of 400: 1.24 m/s over 10 s along the four axes).
+direction of 400: 1.30 m/s over 10 s along the four axes).
 
 The expert acts from the observation alone (qpos, qvel and the goals' positions); its
 memory is the step count (the gait's clock) and which goal of its order it is walking to,
@@ -62,7 +62,8 @@ class TrotGait:
 
     def action(self, obs: np.ndarray, step: int, direction: np.ndarray) -> np.ndarray:
         p, t = self.params, step * self.dt
-        c, s = math.cos(yaw_of(obs)), math.sin(yaw_of(obs))
+        yaw = yaw_of(obs)
+        c, s = math.cos(yaw), math.sin(yaw)
         body = np.array([c * direction[0] + s * direction[1], -s * direction[0] + c * direction[1]])
         targets = {}
         for leg, (hx, hy) in HIPS.items():
@@ -122,5 +123,5 @@ def make_expert(env: Any, rng: np.random.Generator, noise: float = 0.0) -> AntEx
     """Choose the order uniformly with `rng`, and return an expert for it (with its own
     generator seeded from `rng`, so its noise is not the scene's draws)."""
     mode = int(rng.integers(len(ORDERS)))
-    dt = float(getattr(env.unwrapped if hasattr(env, "unwrapped") else env, "dt", 0.05))
-    return AntExpert(mode, np.random.default_rng(int(rng.integers(2**63))), noise, dt=dt)
+    seeded = np.random.default_rng(int(rng.integers(2**63)))
+    return AntExpert(mode, seeded, noise, dt=env.unwrapped.dt)
