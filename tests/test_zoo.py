@@ -90,6 +90,34 @@ def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
     assert [problem for check in checks for problem in check.problems] == []
 
 
+# Backfilled with `vqbet zoo add-data-side` from the shared PushT demos (docs/evaluation.md):
+# every episode's turn and the 50 episodes the data-vs-policy plot draws.
+PUSHT_DATA_OUTCOMES = {"clockwise": 86, "counter-clockwise": 115, "no turn": 5}
+
+
+@pytest.mark.parametrize("name", ["pusht", "pusht-image"])
+def test_zoo_pusht_models_carry_their_training_data_side(name: str, tmp_path) -> None:
+    from collections import Counter
+
+    import vqbet_cli
+    from vqbet_cli.evaluate.packed_data import read_packed_data_side
+    from vqbet_cli.evaluate.run import find_data_side
+
+    folder = shipped(name) / "data_side"
+    card = json.loads((shipped(name) / "card.json").read_text())
+    packed, side = read_packed_data_side(folder)
+    assert (packed.env, packed.fingerprint) == (card["env"], card["data_fingerprint"])
+    assert dict(Counter(side.labels)) == PUSHT_DATA_OUTCOMES
+    assert len(side.trajectories) == 50 and max(len(t.obs) for t in side.trajectories) <= 200
+    assert sum(p.stat().st_size for p in folder.iterdir()) < 100_000
+    # Where the training data is not, an evaluation compares with it.
+    info = {**vqbet_cli.load_policy(f"zoo:{name}").info, "data": str(tmp_path / "gone.zarr")}
+    notes: list[str] = []
+    found = find_data_side(None, info, card["env"], notes.append)
+    assert found is not None and found.labels == side.labels
+    assert "packed with the model" in notes[-1]
+
+
 # ----- regression pins: each zoo model's behaviour ------------------------------------------
 # Both pins run float64 inference (named, not left to the default) and the model's own
 # sampling (kitchen's sampling.yaml: temperature 0.7; pusht and blockpush: the default,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +35,15 @@ def export_run(
     evals: list[Path],
     force: bool = False,
     checkpoint: int | str | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Copy a trained run's artefacts into a zoo folder and write its card.
 
     `checkpoint`: ship the policy as it was at that training step, or "best", instead of
-    the last one.
+    the last one. The run's training data, where it still is and unchanged, gives the
+    folder its data side (`data_side/`, evaluate/packed_data.py): what `vqbet eval`
+    compares the model's outcomes with where the data is not. `note` receives a line on
+    the data side (packed, or why not).
     """
     import tempfile
 
@@ -51,7 +56,7 @@ def export_run(
 
             policy_dir = Path(scratch) / POLICY
             save_checkpoint_policy(run, checkpoint, policy_dir)
-        return _export(run, policy_dir, Path(dest), name, description, commands, evals, force)
+        return _export(run, policy_dir, Path(dest), name, description, commands, evals, force, note)
 
 
 def _export(
@@ -63,6 +68,7 @@ def _export(
     commands: list[str],
     evals: list[Path],
     force: bool,
+    note: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     policy_manifest = read_manifest(policy_dir, POLICY)
     policy_metrics = json.loads((policy_dir / "metrics.json").read_text())
@@ -71,7 +77,7 @@ def _export(
     card: dict[str, Any] = {
         "name": name,
         "description": description,
-        "env": _policy_env(policy_dir),
+        "env": policy_env(policy_dir),
         "data": run_manifest.get("data"),
         "data_fingerprint": run_manifest.get("data_fingerprint"),
         "tokenizer_hash": run_manifest.get("tokenizer_hash"),
@@ -96,8 +102,48 @@ def _export(
     for name in ("config.yaml", SAMPLING_FILE):
         if (run / name).exists():
             atomic_write_text(dest / name, (run / name).read_text())
+    _pack_data_side(run, dest, card, note or (lambda _: None))
     atomic_write_text(dest / CARD, json.dumps(card, indent=2) + "\n")
     return card
+
+
+def _pack_data_side(
+    run: Path, dest: Path, card: dict[str, Any], note: Callable[[str], None]
+) -> None:
+    """Write dest/data_side/ from the run's training data, where it is and unchanged;
+    without it, a data side left from a model of other data is removed."""
+    from vqbet_cli.artifacts.runs import locate_data
+    from vqbet_cli.errors import DataError
+    from vqbet_cli.evaluate.packed_data import DATA_SIDE, packed_fingerprint, write_data_side
+
+    recorded, fingerprint = card["data"], card["data_fingerprint"]
+    store = locate_data(recorded, run)
+    why = None
+    if store is None:
+        why = f"its training data ({recorded or 'unrecorded'}) is not here"
+    elif card["env"] is None:
+        why = "its policy names no environment"
+    else:
+        try:
+            side = write_data_side(dest, store, card["env"], recorded, fingerprint, force=True)
+        except DataError as exc:
+            why = str(exc)
+        else:
+            note(
+                f"packed the outcomes of its training data ({len(side.labels)} episodes) "
+                f"into {dest / DATA_SIDE}"
+            )
+            return
+    old = dest / DATA_SIDE
+    if old.is_dir() and fingerprint and packed_fingerprint(old) == fingerprint:
+        note(f"note: {why}; the data side already in {old} is of that data and is kept")
+        return
+    if old.is_dir():
+        shutil.rmtree(old)
+    note(
+        f"note: {why}, so no data side is packed; "
+        f"`vqbet zoo add-data-side {dest} --data STORE` adds one"
+    )
 
 
 def _sampling(run: Path) -> dict[str, Any]:
@@ -106,7 +152,7 @@ def _sampling(run: Path) -> dict[str, Any]:
     return vars(default_sampling(run))
 
 
-def _policy_env(policy_dir: Path) -> str | None:
+def policy_env(policy_dir: Path) -> str | None:
     from vqbet_cli.config import load_yaml
 
     return load_yaml(policy_dir / "config.yaml").get("env")

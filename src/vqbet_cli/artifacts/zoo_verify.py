@@ -1,8 +1,9 @@
 """Checking the zoo's shipped models against their manifests (`vqbet zoo verify`).
 
 Each artefact folder of a model (tokenizer/, policy/, and any other holding a manifest or
-weights) is checked file by file against its manifest.json; the card must name the shipped
-hashes, the policy its tokenizer, and each evaluation the shipped policy.
+weights, its packed data side data_side/ among them) is checked file by file against its
+manifest.json; the card must name the shipped hashes, the policy its tokenizer, each
+evaluation the shipped policy, and the data side the policy's training data.
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ CARD = "card.json"  # zoo_export.CARD, named here so that importing this needs n
 # weights (a best checkpoint, say) is an artefact folder too.
 REQUIRED_ARTEFACTS = ("tokenizer", "policy")
 EVAL = "eval"
+# evaluate/packed_data.py's folder, manifest kind and outcomes file, named here for the same
+# reason.
+DATA_SIDE, DATA_SIDE_KIND, DATA_SIDE_OUTCOMES = "data_side", "data-side", "outcomes.json"
 
 
 @dataclass
@@ -52,6 +56,7 @@ def verify_model(model: Path) -> list[FolderCheck]:
         name: manifest.get("content_hash") for name, (manifest, _) in artefacts.items() if manifest
     }
     _check_policy_tokenizer(artefacts)
+    _check_data_side(model, artefacts, _read_json_or_none(model / CARD))
     checks = [check for _, check in artefacts.values()]
     checks.append(_check_card(model, hashes))
     if (model / EVAL).is_dir():
@@ -79,7 +84,7 @@ def _check_artefact(model: Path, name: str) -> tuple[dict | None, FolderCheck]:
     folder = model / name
     if not folder.is_dir():
         return None, FolderCheck(name, 0, [f"{name}/ is missing"])
-    kind = name if name in REQUIRED_ARTEFACTS else None
+    kind = name if name in REQUIRED_ARTEFACTS else DATA_SIDE_KIND if name == DATA_SIDE else None
     manifest, problems = manifest_problems(folder, kind)
     files = len(manifest["files"]) if manifest else 0
     return manifest, FolderCheck(name, files, problems)
@@ -96,6 +101,31 @@ def _check_policy_tokenizer(artefacts: dict[str, tuple[dict | None, FolderCheck]
             f"trained with tokenizer {policy['tokenizer_hash'][:12]}, not the one shipped "
             f"beside it ({str(tokenizer.get('content_hash'))[:12]})"
         )
+
+
+def _check_data_side(
+    model: Path, artefacts: dict[str, tuple[dict | None, FolderCheck]], card: dict | None
+) -> None:
+    """A packed data side must be of the policy's training data and its environment (an
+    evaluation uses it only then), as its outcomes file says."""
+    manifest, side_check = artefacts.get(DATA_SIDE, (None, None))
+    policy, _ = artefacts["policy"]
+    if manifest is None or side_check is None:
+        return
+    side = _read_json_or_none(model / DATA_SIDE / DATA_SIDE_OUTCOMES)
+    if side is None:
+        side_check.problems.append(f"{DATA_SIDE_OUTCOMES} is missing or not valid JSON")
+        return
+    trained_on = (policy or {}).get("data_fingerprint")
+    packed = side.get("fingerprint")
+    if trained_on and packed != trained_on:
+        side_check.problems.append(
+            f"packed from data {str(packed)[:12]}, not the policy's training data "
+            f"({trained_on[:12]})"
+        )
+    env = (card or {}).get("env")
+    if env and side.get("env") != env:
+        side_check.problems.append(f"packed for {side.get('env')}, not the model's {env}")
 
 
 def _check_card(model: Path, hashes: dict[str, str | None]) -> FolderCheck:

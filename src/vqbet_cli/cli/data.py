@@ -1,4 +1,4 @@
-"""`vqbet data`: inspect, validate, import, download, replay and collect episode stores."""
+"""`vqbet data`: inspect, validate, import, export, download, replay and collect episode stores."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import typer
 from vqbet_cli.cli.common import out, print_json, progress_bar
 
 app = typer.Typer(
-    help="Datasets: inspect, validate, import, download, replay and collect episode stores.",
+    help="Datasets: inspect, validate, import, export, download, replay and collect stores.",
     no_args_is_help=True,
 )
 
@@ -124,17 +124,43 @@ def validate(
         )
 
 
+def _pairs(text: str | None, option: str) -> dict[str, str]:
+    """`a=b,c=d` as {a: b, c: d}; anything else refused in one line."""
+    from vqbet_cli.errors import UsageError
+
+    pairs: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in (text or "").split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise UsageError(f"{option}: '{item}' is not NAME=KEY")
+        pairs[name.strip()] = value.strip()
+    return pairs
+
+
 @app.command("import")
 def import_data(
     source: Path = typer.Argument(..., help="The dataset to import.", show_default=False),
     fmt: str = typer.Option(
-        ..., "--format", help="Source format: diffusion-policy, npz, bet-kitchen or d4rl."
+        ...,
+        "--format",
+        help="Source format: diffusion-policy, npz, lerobot, robomimic, bet-kitchen or d4rl.",
     ),
     dest: Path = typer.Option(..., "--out", help="The episode store to write (.zarr)."),
-    env: str = typer.Option(None, "--env", help="Environment name to record (npz only)."),
+    env: str = typer.Option(
+        None, "--env", help="Environment name to record (npz and lerobot only)."
+    ),
     fps: float = typer.Option(None, "--fps", help="Control rate to record (npz only)."),
     layout: str = typer.Option(
         None, "--layout", help="bet-kitchen: auto, time-major or episode-major (default auto)."
+    ),
+    filter_key: str = typer.Option(
+        None, "--filter", help="robomimic: import only the demos of this mask (train, valid...)."
+    ),
+    rename: str = typer.Option(
+        None,
+        "--rename",
+        help="lerobot: store keys for features, comma-separated FEATURE=KEY "
+        "(observation.image=img,observation.state=agent_pos).",
     ),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
 ) -> None:
@@ -144,6 +170,11 @@ def import_data(
     keypoints flattened (x0, y0, x1, y1, ...) followed by the agent x, y (20 numbers).
 
     npz: time-major arrays plus `episode_ends` (cumulative) or `episode_lengths`.
+
+    lerobot: a local LeRobotDataset v3 directory (meta/, data/, videos/); feature names are
+    kept, camera streams decoded from mp4 (needs the lerobot extra: pyarrow and PyAV).
+
+    robomimic: an HDF5 file (data/demo_N/obs/..., actions), every demo or one mask's.
 
     bet-kitchen: a folder with the relay-kitchen arrays (observations_seq.npy, actions_seq.npy,
     existence_mask.npy); d4rl: a D4RL or Minari Franka Kitchen HDF5 file (needs h5py). Both
@@ -156,15 +187,29 @@ def import_data(
     from vqbet_cli.errors import UsageError
 
     importer = get_importer(fmt)
-    extra = {}
+    extra: dict[str, object] = {}
     if fmt == "npz":
         extra = {"env": env, "fps": fps}
+    elif fmt == "lerobot":
+        extra = {"env": env, "rename": _pairs(rename, "--rename")}
+        if fps:
+            raise UsageError("--fps applies to --format npz only (LeRobot records its fps)")
     elif env or fps:
-        raise UsageError("--env and --fps apply to --format npz only")
+        raise UsageError("--env and --fps apply to --format npz and lerobot only")
+    if rename is not None and fmt != "lerobot":
+        raise UsageError("--rename applies to --format lerobot only")
     if layout is not None:
         if fmt != "bet-kitchen":
             raise UsageError("--layout applies to --format bet-kitchen only")
         extra["layout"] = layout
+    if filter_key is not None:
+        if fmt != "robomimic":
+            raise UsageError("--filter applies to --format robomimic only")
+        extra["filter_key"] = filter_key
+    if env is not None:
+        from vqbet_cli.envs.registry import get_spec
+
+        get_spec(env)
     with progress_bar("importing", total=None) as bar:
         result = importer(
             source, dest, force=force, progress=lambda done, total: bar.update(done, total), **extra
@@ -172,6 +217,53 @@ def import_data(
     out.print(
         f"wrote {result.path}: {result.episodes} episodes, {result.steps} steps, "
         f"keys {', '.join(result.keys)}",
+        markup=False,
+        highlight=False,
+    )
+
+
+@app.command("export")
+def export_data(
+    path: Path = PathArg,
+    fmt: str = typer.Option(..., "--format", help="Target format: lerobot (LeRobotDataset v3)."),
+    dest: Path = typer.Option(..., "--out", help="The dataset directory to write."),
+    fps: float = typer.Option(None, "--fps", help="Frame rate, where the store records none."),
+    codec: str = typer.Option("h264", "--codec", help="Camera streams' codec: h264, av1, hevc."),
+    crf: int = typer.Option(18, "--crf", help="Video quality (lower: closer to the pixels)."),
+    robot_type: str = typer.Option(
+        None, "--robot-type", help="info.json's robot_type (default: the store's env)."
+    ),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output."),
+) -> None:
+    """Write an episode store in another tool's format, so its tools can read it.
+
+    lerobot: a LeRobotDataset v3 directory that LeRobot's `LeRobotDataset(repo_id,
+    root=DIR)` loads: `action`, `observation.state` (from `state` or `obs`),
+    `observation.<key>` for other numbers, `observation.images.<key>` for cameras (mp4).
+
+    Example: vqbet data export ../shared/data/pusht/pusht_cchi_v7_replay.zarr
+    --format lerobot --out pusht-lerobot
+    """
+    from vqbet_cli.errors import UnknownNameError
+
+    if fmt != "lerobot":
+        raise UnknownNameError("export format", fmt, ["lerobot"])
+    from vqbet_cli.data.lerobot_export import export_lerobot
+
+    with progress_bar("exporting", total=None) as bar:
+        result = export_lerobot(
+            path,
+            dest,
+            force=force,
+            progress=lambda done, total: bar.update(done, total),
+            fps=fps,
+            codec=codec,
+            crf=crf,
+            robot_type=robot_type,
+        )
+    out.print(
+        f"wrote {result.path}: {result.episodes} episodes, {result.frames} frames, "
+        f"features {', '.join(result.features)}",
         markup=False,
         highlight=False,
     )

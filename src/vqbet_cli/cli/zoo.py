@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from vqbet_cli.artifacts.zoo_verify import CARD
-from vqbet_cli.cli.common import out, print_json
+from vqbet_cli.cli.common import err, out, print_json
 
 if TYPE_CHECKING:
     from vqbet_cli.artifacts.zoo_verify import FolderCheck
@@ -74,7 +74,9 @@ def _headline(card: dict[str, Any]) -> str:
 @app.command(
     "add",
     help="Package a trained run as a zoo model (for maintainers): copies its "
-    "artefacts, verified, and writes its card.\n\n"
+    "artefacts, verified, and writes its card. Where the run's training data still is, "
+    "unchanged, its outcome labels and some trajectories are packed too (data_side/), for "
+    "`vqbet eval` to compare the model's outcomes with where the data is not.\n\n"
     "Example: vqbet zoo add runs/zoo-pusht --name pusht --out zoo/pusht "
     "--eval runs/zoo-pusht/eval/ID/metrics.json",
 )
@@ -104,8 +106,51 @@ def add(
         evals=evals,
         force=force,
         checkpoint=parse_checkpoint(checkpoint),
+        note=lambda line: err.print(line, highlight=False, markup=False),
     )
     out.print(f"wrote {dest}", highlight=False)
+
+
+ADD_DATA_SIDE_HELP = """Pack a zoo model's training data side into it (for maintainers): every
+episode's outcome label and the trajectories `vqbet eval` draws, into MODEL/data_side/ with
+its manifest, so that evaluations compare the model's outcomes with its data's where the
+data is not. `vqbet zoo add` does this itself when the data is there; this adds it to a
+model packed without it. STORE must be the data the model was trained on: its fingerprint
+must be the one the model's policy records (a store imported again gives the same one if it
+holds the same arrays); any other is refused.
+
+Example: vqbet zoo add-data-side zoo/pusht-image --data runs/data/pusht.zarr"""
+
+
+@app.command("add-data-side", help=ADD_DATA_SIDE_HELP)
+def add_data_side(
+    model: str = typer.Argument(
+        ..., help="The zoo model: its folder, or zoo:NAME.", show_default=False
+    ),
+    data: Path = typer.Option(..., "--data", help="The model's training data (episode store)."),
+    force: bool = typer.Option(False, "--force", help="Replace a data side already there."),
+) -> None:
+    from vqbet_cli.artifacts.files import read_manifest
+    from vqbet_cli.artifacts.zoo import resolve_policy_path
+    from vqbet_cli.artifacts.zoo_export import policy_env
+    from vqbet_cli.errors import ArtifactError, DataError
+    from vqbet_cli.evaluate.packed_data import write_data_side
+
+    folder = resolve_policy_path(model)
+    policy = read_manifest(folder / "policy", "policy")  # the model's own files, verified
+    env = policy_env(folder / "policy")
+    if env is None:
+        raise ArtifactError(f"{folder}: its policy names no environment")
+    if not Path(data).exists():
+        raise DataError(f"{data}: no such episode store")
+    side = write_data_side(
+        folder, Path(data), env, policy.get("data"), policy.get("data_fingerprint"), force
+    )
+    out.print(
+        f"wrote {folder / 'data_side'}: the outcomes of {len(side.labels)} episodes of "
+        f"{env} data (fingerprint {side.fingerprint[:12]})",
+        highlight=False,
+    )
 
 
 @app.command(
@@ -137,7 +182,8 @@ Each artefact folder (tokenizer/, policy/, and any other holding a manifest or w
 checked file by file against its manifest.json: a missing file, a sha256 that does not match
 and a file the manifest does not list are problems (hidden files are ignored). card.json
 must name the hashes of the shipped policy and tokenizer, the policy must name its
-tokenizer, and each evaluation in eval/ must be of the shipped policy. Other files of a
+tokenizer, and each evaluation in eval/ must be of the shipped policy; a packed data side
+(data_side/) must be of the policy's training data and environment. Other files of a
 model (its config, make.sh, a README) are not artefacts and are not checked. Exits 4 if
 anything does not match.
 

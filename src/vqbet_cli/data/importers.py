@@ -186,7 +186,40 @@ def import_npz(
     return result
 
 
+def import_robomimic(
+    source: Path,
+    dest: Path,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    filter_key: str | None = None,
+) -> ImportResult:
+    """A robomimic HDF5 file (vqbet_cli.data.robomimic); imported on first use, since that
+    module builds on this one."""
+    from vqbet_cli.data.robomimic import import_robomimic as run
+
+    return run(source, dest, force=force, progress=progress, filter_key=filter_key)
+
+
+def import_lerobot(
+    source: Path,
+    dest: Path,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    env: str | None = None,
+    rename: Mapping[str, str] | None = None,
+) -> ImportResult:
+    """A LeRobotDataset v3 directory (vqbet_cli.data.lerobot_import), imported on first use
+    for the same reason."""
+    from vqbet_cli.data.lerobot_import import import_lerobot as run
+
+    return run(source, dest, force=force, progress=progress, env=env, rename=rename)
+
+
 IMPORTERS: dict[str, Callable[..., ImportResult]] = {
     "diffusion-policy": import_diffusion_policy,
     "npz": import_npz,
+    "robomimic": import_robomimic,
+    "lerobot": import_lerobot,
 }

@@ -191,9 +191,12 @@ def find_data_side(
     data: Path | None, info: dict[str, Any], env: str, note: Note | None = None
 ) -> DataSide | None:
     """The data to compare with: the store named, else the policy's own training data when
-    it is still where it was and unchanged; None (with a note) when there is none."""
+    it is still where it was and unchanged, else the data side packed with the policy (a zoo
+    model's data_side/, evaluate/packed_data.py) when it is of that data and of `env`; None
+    (with a note) when there is none."""
     from vqbet_cli.errors import DataError
     from vqbet_cli.evaluate.datasets import read_data_side
+    from vqbet_cli.evaluate.packed_data import packed_folder, packed_side_for
 
     tell = note or _note
     if data is not None:
@@ -201,14 +204,17 @@ def find_data_side(
             raise DataError(f"{data}: no such episode store")
         return read_data_side(Path(data), env)
     recorded = info.get("data")
+    packed = packed_folder(info)
     if not recorded or not Path(recorded).exists():
-        tell(
-            f"note: the training data ({recorded or 'unrecorded'}) is not here;"
-            " pass --data to compare outcomes with it"
-        )
+        why = f"the training data ({recorded or 'unrecorded'}) is not here"
+        if packed is not None:
+            return packed_side_for(packed, info, env, tell, f"{why}; ")
+        tell(f"note: {why}; pass --data to compare outcomes with it")
         return None
     side = read_data_side(Path(recorded), env)
     if info.get("data_fingerprint") and side.fingerprint != info["data_fingerprint"]:
+        if packed is not None:
+            return packed_side_for(packed, info, env, tell, f"{recorded} changed since training; ")
         tell(f"note: {recorded} changed since training; pass --data to compare with it anyway")
         return None
     return side
