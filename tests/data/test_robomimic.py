@@ -243,6 +243,14 @@ def test_the_cli_imports_and_refuses_in_one_line(cli, source: Path, tmp_path: Pa
     assert result.code == 0, result.stderr
     assert "4 episodes, 18 steps" in result.stdout
     assert EpisodeStore.open(dest).n_episodes == 4
+    train = tmp_path / "train.zarr"
+    result = cli("data", "import", source, "--format", "robomimic", "--out", train,
+                 "--filter", "train")  # fmt: skip
+    assert result.code == 0, result.stderr
+    assert EpisodeStore.open(train).meta("demo_index").tolist() == [0, 1, 10]
+    result = cli("data", "import", source, "--format", "npz", "--out", tmp_path / "n",
+                 "--filter", "train")  # fmt: skip
+    assert result.code == 2 and "--filter applies to --format robomimic only" in result.stderr
     with h5py.File(tmp_path / "nodata.hdf5", "w") as f:
         f.create_group("mask")
     result = cli(

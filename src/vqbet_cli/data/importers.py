@@ -6,10 +6,12 @@ temporary folder that becomes the destination only when everything succeeded.
 
 from __future__ import annotations
 
+import importlib
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -186,40 +188,20 @@ def import_npz(
     return result
 
 
-def import_robomimic(
-    source: Path,
-    dest: Path,
-    *,
-    force: bool = False,
-    progress: Progress | None = None,
-    filter_key: str | None = None,
-) -> ImportResult:
-    """A robomimic HDF5 file (vqbet_cli.data.robomimic); imported on first use, since that
-    module builds on this one."""
-    from vqbet_cli.data.robomimic import import_robomimic as run
+def _deferred(module: str, name: str) -> Callable[..., ImportResult]:
+    """An importer whose module is imported on first use: the robomimic and LeRobot
+    importers build on this module, and their libraries (h5py, pyarrow, PyAV) are extras."""
 
-    return run(source, dest, force=force, progress=progress, filter_key=filter_key)
+    def run(source: Path, dest: Path, **options: Any) -> ImportResult:
+        return getattr(importlib.import_module(module), name)(source, dest, **options)
 
-
-def import_lerobot(
-    source: Path,
-    dest: Path,
-    *,
-    force: bool = False,
-    progress: Progress | None = None,
-    env: str | None = None,
-    rename: Mapping[str, str] | None = None,
-) -> ImportResult:
-    """A LeRobotDataset v3 directory (vqbet_cli.data.lerobot_import), imported on first use
-    for the same reason."""
-    from vqbet_cli.data.lerobot_import import import_lerobot as run
-
-    return run(source, dest, force=force, progress=progress, env=env, rename=rename)
+    run.__name__ = name
+    return run
 
 
 IMPORTERS: dict[str, Callable[..., ImportResult]] = {
     "diffusion-policy": import_diffusion_policy,
     "npz": import_npz,
-    "robomimic": import_robomimic,
-    "lerobot": import_lerobot,
+    "robomimic": _deferred("vqbet_cli.data.robomimic", "import_robomimic"),
+    "lerobot": _deferred("vqbet_cli.data.lerobot_import", "import_lerobot"),
 }

@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
+from vqbet_cli.data.hdf5 import open_hdf5
 from vqbet_cli.data.importers import ImportResult, Progress, _check_finite, as_pixels
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.errors import DataError, NotAvailableError
+from vqbet_cli.errors import DataError
 
 DEMO_NAME = re.compile(r"demo_(\d+)")
 # Store keys the importer writes itself; an observation key of the same name would clash.
@@ -49,17 +50,6 @@ class _Layout:
     step_datasets: tuple[str, ...]  # those of STEP_DATASETS present
 
 
-def _h5py() -> Any:
-    try:
-        import h5py
-    except ImportError as exc:
-        raise NotAvailableError(
-            "reading robomimic HDF5 files (--format robomimic) needs h5py: pip install h5py "
-            "(or pip install 'vqbet-cli[robomimic]')"
-        ) from exc
-    return h5py
-
-
 def import_robomimic(
     source: Path,
     dest: Path,
@@ -72,13 +62,7 @@ def import_robomimic(
     listed under `mask/<filter_key>` (train, valid, 20_percent, ...). Needs h5py."""
     dest, source = Path(dest), Path(source)
     ensure_writable_target(dest, force)
-    h5py = _h5py()
-    if not source.is_file():
-        raise DataError(f"{source}: no such file")
-    try:
-        f = h5py.File(source, "r")
-    except Exception as exc:  # OSError for a file that is not HDF5
-        raise DataError(f"{source}: cannot read as HDF5 ({exc})") from exc
+    h5py, f = open_hdf5(source, "robomimic", "robomimic")
     with f:
         if "data" not in f or not isinstance(f["data"], h5py.Group):
             raise DataError(

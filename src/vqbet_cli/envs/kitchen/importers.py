@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from vqbet_cli.artifacts.files import atomic_directory, ensure_writable_target
+from vqbet_cli.data.hdf5 import open_hdf5
 from vqbet_cli.data.importers import ImportResult, Progress, _check_finite
 from vqbet_cli.data.store import EpisodeStore
-from vqbet_cli.errors import DataError, NotAvailableError
+from vqbet_cli.errors import DataError
 
 KITCHEN_ENV = "kitchen"
 KITCHEN_FPS = 12.5
@@ -229,17 +230,6 @@ def import_bet_kitchen(
 # ----- D4RL and Minari HDF5 files -------------------------------------------------------
 
 
-def _h5py() -> Any:
-    try:
-        import h5py
-    except ImportError as exc:
-        raise NotAvailableError(
-            "reading HDF5 files (--format d4rl) needs h5py: pip install h5py "
-            "(or pip install 'vqbet-cli[kitchen]')"
-        ) from exc
-    return h5py
-
-
 def _dataset(h5py: Any, group: Any, name: str, source: Path) -> Any:
     if name not in group or not isinstance(group[name], h5py.Dataset):
         raise DataError(f"{source}: no dataset '{group.name.rstrip('/')}/{name}'")
@@ -336,13 +326,7 @@ def import_d4rl(
     """
     dest, source = Path(dest), Path(source)
     ensure_writable_target(dest, force)
-    h5py = _h5py()
-    if not source.is_file():
-        raise DataError(f"{source}: no such file")
-    try:
-        f = h5py.File(source, "r")
-    except Exception as exc:  # OSError for a file that is not HDF5
-        raise DataError(f"{source}: cannot read as HDF5 ({exc})") from exc
+    h5py, f = open_hdf5(source, "d4rl", "kitchen")
     with f:
         if "observations" in f or "actions" in f:
             return _import_d4rl_flat(h5py, f, source, dest, force, progress)
