@@ -218,7 +218,9 @@ def import_lerobot(
                     "version": info["codebase_version"],
                     "path": str(root.resolve()),
                     "robot_type": info.get("robot_type"),
-                    "obs_parts": [[key_of[f.name], int(np.prod(f.shape))] for f in observed],
+                    "obs_parts": [
+                        {"key": key_of[f.name], "width": int(np.prod(f.shape))} for f in observed
+                    ],
                     "features": key_of,
                     "skipped_features": skipped,
                 },

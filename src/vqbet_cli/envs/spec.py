@@ -34,10 +34,13 @@ class PlotScene:
     """How `vqbet eval` draws the environment under the episodes' paths.
 
     `draw(ax, episodes, colors)` draws on a matplotlib axes and returns the panel title;
-    `episodes` are `evaluate.plots.Trajectory`, `colors` maps outcome labels to colours."""
+    `episodes` are `evaluate.plots.Trajectory`, `colors` maps outcome labels to colours.
+    `path_columns`: the observation columns `draw` reads at every step (of the first step it
+    may read them all), so that a zoo model's packed data side keeps only those; None: all."""
 
     draw: Callable[[Any, Sequence[Any], Mapping[str | None, str]], str]
     legend: tuple[LegendLine, ...] = ()
+    path_columns: tuple[int, ...] | None = None
 
 
 def first_steps(conditions: Any, steps: int) -> Any:

@@ -51,26 +51,18 @@ class PackedInfo:
 
 
 def path_columns(env_name: str, obs_dim: int) -> list[int]:
-    """The observation columns the environment's plot scene draws paths from (every step);
-    of the first step it may read every column. A scene not listed here keeps them all."""
-    from vqbet_cli.envs.ant.plot import draw_ant
-    from vqbet_cli.envs.blockpush.scene import draw_blockpush
-    from vqbet_cli.envs.pusht.scene import draw_pusht
+    """The observation columns the environment's plot scene draws paths from (every step,
+    `PlotScene.path_columns`); of the first step it may read every column. A scene that does
+    not say keeps them all."""
     from vqbet_cli.envs.registry import get_spec
-    from vqbet_cli.envs.ur3blockpush.plot import draw_ur3
 
     scene = get_spec(env_name).scene
     if scene is None:  # plots._draw_generic: obs[0], obs[1] (or obs[0] over time)
         return list(range(min(2, obs_dim)))
-    drawn = {
-        draw_pusht: [18, 19],  # the agent's path (the block's start: the first row)
-        draw_blockpush: [0, 1, 3, 4, 12, 13],  # both blocks' and the pusher's paths
-        draw_ant: [0, 1],  # the torso's path
-        draw_ur3: [0, 1, 2, 3, 4, 5],  # the effector's and both blocks' paths
-    }.get(scene.draw)
+    drawn = scene.path_columns
     if drawn is None or max(drawn) >= obs_dim:
         return list(range(obs_dim))
-    return drawn
+    return list(drawn)
 
 
 def decimated(length: int, points: int = MAX_POINTS) -> np.ndarray:

@@ -33,7 +33,11 @@ SPEC = EnvSpec(
     metrics=metrics.ant_metrics,
     outcome=metrics.ant_outcome,
     data_outcome=metrics.ant_data_outcome,
-    scene=PlotScene(plot.draw_ant, legend=(LegendLine("torso", 0.9),)),
+    scene=PlotScene(
+        plot.draw_ant,
+        legend=(LegendLine("torso", 0.9),),
+        path_columns=(0, 1),  # torso x, y
+    ),
     main_metric="goals_mean",
     score="n_reached",
     headline=("goals_mean", "p4", "order_entropy_bits"),

@@ -38,6 +38,7 @@ SPEC = EnvSpec(
     scene=PlotScene(
         scene.draw_blockpush,
         legend=(LegendLine("pusher", 1.2), LegendLine("blocks", 0.8, "--")),
+        path_columns=(0, 1, 3, 4, 12, 13),  # both blocks' and the pusher's paths
     ),
     main_metric="p2",
     score="n_placed",

@@ -29,7 +29,7 @@ SPEC = EnvSpec(
     metrics=metrics.pusht_metrics,
     outcome=metrics.pusht_outcome,
     data_outcome=metrics.pusht_data_outcome,
-    scene=PlotScene(scene.draw_pusht),
+    scene=PlotScene(scene.draw_pusht, path_columns=(18, 19)),  # the agent (block: first row)
     source=source.SOURCE,
     import_adapter=importing.ADAPTER,
     main_metric="final_coverage",

@@ -34,7 +34,9 @@ SPEC = EnvSpec(
     outcome=metrics.ur3_outcome,
     data_outcome=metrics.ur3_data_outcome,
     scene=PlotScene(
-        plot.draw_ur3, legend=(LegendLine("effector", 1.1), LegendLine("blocks", 0.7, "--"))
+        plot.draw_ur3,
+        legend=(LegendLine("effector", 1.1), LegendLine("blocks", 0.7, "--")),
+        path_columns=(0, 1, 2, 3, 4, 5),  # the effector's and both blocks' paths
     ),
     main_metric="blocks_mean",
     score="n_placed",
