@@ -41,7 +41,7 @@ def test_the_whole_command_surface_exists() -> None:
     group = typer.main.get_command(app)
     assert sorted(group.commands) == sorted(TOP_LEVEL)
     assert sorted(group.commands["data"].commands) == sorted(
-        ["inspect", "validate", "import", "download", "replay", "collect"]
+        ["inspect", "validate", "import", "export", "download", "replay", "collect"]
     )
 
 

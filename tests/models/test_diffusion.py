@@ -226,7 +226,9 @@ def test_the_policy_acts_the_same_through_its_graph_and_its_eager_modules(
     model = _model(backbone, scheduler=scheduler).eval()
     through_graph, eager, built = graph_and_eager_actions(model, OBS_DIM)
     assert built
-    np.testing.assert_allclose(through_graph, eager, rtol=1e-5, atol=1e-6)
+    # float32 rounding only: the traced graph may order a sum differently (1.7e-6 seen on
+    # one of 48 numbers of the conv DDPM on a 2-core AMD EPYC); a wrong graph is far off.
+    np.testing.assert_allclose(through_graph, eager, rtol=1e-4, atol=1e-5)
 
 
 def _predictions_in_steps(policy: object, steps: int) -> int:

@@ -206,10 +206,6 @@ def import_data(
         if fmt != "robomimic":
             raise UsageError("--filter applies to --format robomimic only")
         extra["filter_key"] = filter_key
-    if env is not None:
-        from vqbet_cli.envs.registry import get_spec
-
-        get_spec(env)
     with progress_bar("importing", total=None) as bar:
         result = importer(
             source, dest, force=force, progress=lambda done, total: bar.update(done, total), **extra
