@@ -163,7 +163,7 @@ def test_export_needs_a_whole_number_fps(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "out/meta/info.json").read_text())["fps"] == 10
 
 
-def _assert_refused(exported: Path, tmp_path: Path, match: str) -> None:
+def assert_refused(exported: Path, tmp_path: Path, match: str) -> None:
     dest = tmp_path / "refused.zarr"
     with pytest.raises(DataError, match=match):
         import_lerobot(exported, dest)
@@ -173,12 +173,12 @@ def _assert_refused(exported: Path, tmp_path: Path, match: str) -> None:
 
 def test_a_missing_parquet_file_is_refused(exported: Path, tmp_path: Path) -> None:
     (exported / "data/chunk-000/file-000.parquet").unlink()
-    _assert_refused(exported, tmp_path, "file-000.parquet: missing")
+    assert_refused(exported, tmp_path, "file-000.parquet: missing")
 
 
 def test_a_missing_video_is_refused(exported: Path, tmp_path: Path) -> None:
     shutil.rmtree(exported / "videos")
-    _assert_refused(exported, tmp_path, r"file-000.mp4: missing \(episode 0's")
+    assert_refused(exported, tmp_path, r"file-000.mp4: missing \(episode 0's")
 
 
 def test_a_video_with_fewer_frames_than_rows_is_refused(exported: Path, tmp_path: Path) -> None:
@@ -188,7 +188,7 @@ def test_a_video_with_fewer_frames_than_rows_is_refused(exported: Path, tmp_path
     writer = FrameWriter(path, 10)
     writer.write(_frames(sum(LENGTHS) - 3, 0))
     writer.close()
-    _assert_refused(exported, tmp_path, "episode 2 needs 9 frames from 1.1000 s")
+    assert_refused(exported, tmp_path, "episode 2 needs 9 frames from 1.1000 s")
 
 
 def test_an_unknown_codec_is_refused(exported: Path, tmp_path: Path) -> None:
@@ -196,7 +196,7 @@ def test_an_unknown_codec_is_refused(exported: Path, tmp_path: Path) -> None:
     info = json.loads(info_path.read_text())
     info["features"]["observation.images.img"]["info"]["video.codec"] = "nosuchcodec"
     info_path.write_text(json.dumps(info))
-    _assert_refused(exported, tmp_path, "encoded as 'nosuchcodec'")
+    assert_refused(exported, tmp_path, "encoded as 'nosuchcodec'")
 
 
 def test_older_layouts_say_which_version_they_are(exported: Path, tmp_path: Path) -> None:
@@ -204,9 +204,9 @@ def test_older_layouts_say_which_version_they_are(exported: Path, tmp_path: Path
     info = json.loads(info_path.read_text())
     info["codebase_version"] = "v2.1"
     info_path.write_text(json.dumps(info))
-    _assert_refused(exported, tmp_path, "version v2.1; this importer reads v3.x")
+    assert_refused(exported, tmp_path, "version v2.1; this importer reads v3.x")
     info_path.unlink()
-    _assert_refused(exported, tmp_path, "not a LeRobot dataset")
+    assert_refused(exported, tmp_path, "not a LeRobot dataset")
 
 
 def _rewrite_frames(exported: Path, column: str, change) -> None:
@@ -222,14 +222,14 @@ def test_timestamps_off_the_fps_are_refused(exported: Path, tmp_path: Path) -> N
         "timestamp",
         lambda c: pa.array(np.asarray(c.to_numpy() * 1.5, dtype=np.float32)),
     )
-    _assert_refused(exported, tmp_path, "frame 1 has timestamp 0.1500 s, 10 fps puts it at 0.1")
+    assert_refused(exported, tmp_path, "frame 1 has timestamp 0.1500 s, 10 fps puts it at 0.1")
 
 
 def test_rows_that_disagree_with_the_episode_table_are_refused(
     exported: Path, tmp_path: Path
 ) -> None:
     _rewrite_frames(exported, "episode_index", lambda c: pa.array(np.zeros(len(c), np.int64)))
-    _assert_refused(exported, tmp_path, "episode 1's rows hold frames of episode 0")
+    assert_refused(exported, tmp_path, "episode 1's rows hold frames of episode 0")
 
 
 def test_nan_is_refused(exported: Path, tmp_path: Path) -> None:
@@ -239,7 +239,7 @@ def test_nan_is_refused(exported: Path, tmp_path: Path) -> None:
         return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), 3)
 
     _rewrite_frames(exported, "observation.state", poison)
-    _assert_refused(exported, tmp_path, "NaN or inf in episode 0 at step 5")
+    assert_refused(exported, tmp_path, "NaN or inf in episode 0 at step 5")
 
 
 def test_an_existing_store_is_kept_without_force(exported: Path, store: Path) -> None:

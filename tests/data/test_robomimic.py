@@ -123,7 +123,7 @@ def test_a_filter_key_selects_its_demos(source: Path, tmp_path: Path, key, numbe
     assert store.attrs["source"]["filter"] == key
 
 
-def _refused(source: Path, dest: Path, match: str, **options) -> None:
+def assert_refused(source: Path, dest: Path, match: str, **options) -> None:
     with pytest.raises(DataError, match=match) as error:
         import_robomimic(source, dest, **options)
     message = str(error.value)
@@ -133,7 +133,7 @@ def _refused(source: Path, dest: Path, match: str, **options) -> None:
 
 
 def test_unknown_filter_key_names_the_known_ones(source: Path, tmp_path: Path) -> None:
-    _refused(
+    assert_refused(
         source,
         tmp_path / "o.zarr",
         r"no filter key 'test' \(filter keys: train, valid\); nothing was written",
@@ -143,19 +143,19 @@ def test_unknown_filter_key_names_the_known_ones(source: Path, tmp_path: Path) -
 
 def test_a_filter_on_a_file_without_mask(tmp_path: Path) -> None:
     write_robomimic(tmp_path / "d.hdf5", mask=False)
-    _refused(tmp_path / "d.hdf5", tmp_path / "o.zarr", "no 'mask' group", filter_key="train")
+    assert_refused(tmp_path / "d.hdf5", tmp_path / "o.zarr", "no 'mask' group", filter_key="train")
 
 
 def test_missing_file_not_hdf5_and_no_data_group(tmp_path: Path) -> None:
-    _refused(tmp_path / "absent.hdf5", tmp_path / "o.zarr", "no such file")
+    assert_refused(tmp_path / "absent.hdf5", tmp_path / "o.zarr", "no such file")
     (tmp_path / "text.hdf5").write_text("not hdf5")
-    _refused(tmp_path / "text.hdf5", tmp_path / "o.zarr", "cannot read as HDF5")
+    assert_refused(tmp_path / "text.hdf5", tmp_path / "o.zarr", "cannot read as HDF5")
     with h5py.File(tmp_path / "empty.hdf5", "w") as f:
         f.create_group("mask")
-    _refused(tmp_path / "empty.hdf5", tmp_path / "o.zarr", "no 'data' group")
+    assert_refused(tmp_path / "empty.hdf5", tmp_path / "o.zarr", "no 'data' group")
     with h5py.File(tmp_path / "nodemo.hdf5", "w") as f:
         f.create_group("data")
-    _refused(tmp_path / "nodemo.hdf5", tmp_path / "o.zarr", "no demo with steps selected")
+    assert_refused(tmp_path / "nodemo.hdf5", tmp_path / "o.zarr", "no demo with steps selected")
 
 
 def test_nan_in_the_last_demo_writes_nothing(tmp_path: Path) -> None:
@@ -164,7 +164,7 @@ def test_nan_in_the_last_demo_writes_nothing(tmp_path: Path) -> None:
             arrays["obs/robot0_eef_pos"][2, 1] = np.nan
 
     write_robomimic(tmp_path / "d.hdf5", edit=edit)
-    _refused(
+    assert_refused(
         tmp_path / "d.hdf5",
         tmp_path / "o.zarr",
         r"data/demo_10/obs/robot0_eef_pos holds NaN or inf in episode 3 at step 2; "
@@ -206,7 +206,7 @@ def test_a_malformed_demo_is_refused_by_name(tmp_path: Path, edit, match: str) -
             edit(arrays)
 
     write_robomimic(tmp_path / "d.hdf5", edit=alter)
-    _refused(tmp_path / "d.hdf5", tmp_path / "o.zarr", match + ".*nothing was written")
+    assert_refused(tmp_path / "d.hdf5", tmp_path / "o.zarr", match + ".*nothing was written")
 
 
 def test_existing_output_is_kept_without_force(source: Path, tmp_path: Path) -> None:
