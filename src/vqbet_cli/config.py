@@ -263,6 +263,35 @@ class DiffusionConfig:
                 raise UsageError("DiffusionConfig.hidden must be even")
 
 
+TOKEN_LAYOUTS = ("", "driving")
+
+
+@dataclass
+class TokenConfig:
+    """Typed-token observations (models/tokens.py): the observation vector is `layout`'s
+    tokens ("driving": envs/driving/tokens.py), each type embedded `width` wide, then
+    `layers` attention layers of `heads` heads across the step's tokens (0 layers: the
+    objects' embeddings are only pooled). The empty layout: a plain state vector."""
+
+    layout: str = ""
+    width: int = 64
+    layers: int = 2
+    heads: int = 4
+    dropout: float = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.layout)
+
+    def validate(self) -> None:
+        _choice(self, "layout", TOKEN_LAYOUTS)
+        _positive(self, "width", "heads")
+        _non_negative(self, "layers")
+        if self.width % self.heads:
+            raise UsageError("TokenConfig.width must be a multiple of heads")
+        _dropout(self)
+
+
 @dataclass
 class ObservationConfig:
     """What a policy observes: named parts of the episode store, each with its encoder.
@@ -276,10 +305,15 @@ class ObservationConfig:
     cameras: list[str] = field(default_factory=list)
     state: list[str] = field(default_factory=list)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    tokens: TokenConfig = field(default_factory=TokenConfig)
 
     @property
     def has_cameras(self) -> bool:
         return bool(self.cameras)
+
+    @property
+    def has_tokens(self) -> bool:
+        return self.tokens.enabled
 
     def validate(self) -> None:
         for label, keys in (("cameras", self.cameras), ("state", self.state)):
@@ -289,6 +323,9 @@ class ObservationConfig:
         repeated = sorted({k for k in named if named.count(k) > 1})
         if repeated:
             raise UsageError(f"ObservationConfig names {', '.join(repeated)} more than once")
+        self.tokens.validate()
+        if self.has_tokens and self.cameras:
+            raise UsageError("ObservationConfig takes cameras or tokens, not both")
         if self.state and not self.cameras:
             raise UsageError(
                 "ObservationConfig.state names parts beside cameras; without cameras the "
@@ -410,6 +447,8 @@ class RunConfig:
         self.bet.validate()
         self.observation.validate()
         self.goal.validate()
+        if self.goal.conditioned and self.observation.has_tokens:
+            raise UsageError("goal conditioning over token observations is not available yet")
         if self.goal.conditioned and self.observation.has_cameras:
             raise UsageError(
                 "goal conditioning over camera observations is not available yet; "

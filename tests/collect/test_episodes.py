@@ -259,3 +259,63 @@ def test_an_episode_the_policy_finishes_is_the_seeds_plain_episode(tmp_path: Pat
     assert led.taken_over == 0 and int(a.meta("lead_in")[0]) == 0
     assert np.array_equal(a.episode(0)["action"], b.episode(0)["action"])
     assert np.array_equal(a.episode(0)["obs"], b.episode(0)["obs"])
+
+
+class FlakyLineEnv(LineEnv):
+    """LineEnv whose seeds divisible by 3 end at once, failed."""
+
+    def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN201
+        self.doomed = seed is not None and seed % 3 == 0
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):  # noqa: ANN001, ANN201
+        obs, reward, done, truncated, info = super().step(action)
+        if self.doomed:
+            return obs, reward, False, True, {"is_success": False, "mode": -1}
+        return obs, reward, done, truncated, info
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_successful_only_keeps_the_completed_episodes_in_seed_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, workers: int
+) -> None:
+    spec = registry.EnvSpec(
+        name="flaky",
+        env_class=lambda: FlakyLineEnv,
+        gym_id="test/Flaky-v0",
+        description="toy",
+        expert=make_line_expert,
+    )
+    monkeypatch.setitem(registry.ENVS, "flaky", spec)
+    out = tmp_path / f"flaky{workers}.zarr"
+    summary = collect_episodes("flaky", out, 6, seed=0, successful_only=True, workers=workers)
+    store = EpisodeStore.open(out)
+    assert list(store.meta("seed")) == [1, 2, 4, 5, 7, 8]
+    assert store.meta("success").all() and summary.episodes == 6
+    assert summary.tried == 9 and summary.success_rate == pytest.approx(6 / 9)
+    # Without it, every seed is stored, failures too.
+    plain = collect_episodes("flaky", tmp_path / "plain.zarr", 6, seed=0, workers=workers)
+    assert plain.tried == 6 and not EpisodeStore.open(plain.path).meta("success").all()
+
+
+def test_successful_only_gives_up_on_an_expert_that_never_completes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    class Hopeless(FlakyLineEnv):
+        def reset(self, *, seed=None, options=None):  # noqa: ANN001, ANN201
+            obs, info = super().reset(seed=seed, options=options)
+            self.doomed = True
+            return obs, info
+
+    spec = registry.EnvSpec(
+        name="hopeless",
+        env_class=lambda: Hopeless,
+        gym_id="test/Hopeless-v0",
+        description="toy",
+        expert=make_line_expert,
+    )
+    monkeypatch.setitem(registry.ENVS, "hopeless", spec)
+    out = tmp_path / "none.zarr"
+    with pytest.raises(UsageError, match="completed 0 of 20 episodes"):
+        collect_episodes("hopeless", out, 2, successful_only=True)
+    assert not out.exists()

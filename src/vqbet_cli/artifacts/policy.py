@@ -67,6 +67,8 @@ def _policy_spec(model: torch.nn.Module, demos: Demonstrations, cfg: RunConfig) 
         spec["observation"] = to_dict(cfg.observation)
         spec["parts"] = _parts(demos)
         spec["state_dim"] = demos.obs_dim
+    if cfg.observation.has_tokens:
+        spec["observation"] = to_dict(cfg.observation)
     if cfg.goal.conditioned:
         spec["goal"] = to_dict(cfg.goal)
     return {**spec, "env": demos.env, "fps": None, "train": to_dict(cfg.train)}
@@ -170,9 +172,15 @@ def load_checkpoint_model(run: Path, step: int) -> tuple[torch.nn.Module, dict[s
     from vqbet_cli.envs.registry import camera_env
 
     cameras = cfg.observation.has_cameras
-    inner = "model." if cameras else ""  # an EncodedModel's method model
-    obs_key = "encoder.state_normalizer.mean" if cameras else "obs_normalizer.mean"
-    obs_dim = int(tensors[obs_key].shape[0])
+    # An EncodedModel's or a TokenModel's method model sits under "model.".
+    inner = "model." if cameras or cfg.observation.has_tokens else ""
+    if cfg.observation.has_tokens:
+        from vqbet_cli.models.tokens import token_layout
+
+        obs_dim = token_layout(cfg.observation.tokens).width
+    else:
+        obs_key = "encoder.state_normalizer.mean" if cameras else "obs_normalizer.mean"
+        obs_dim = int(tensors[obs_key].shape[0])
     data = locate_data(cfg.data, run)
     env = EpisodeStore.open(data).env if data is not None else None
     info: dict[str, Any] = {"env": camera_env(env) if cameras else env, "checkpoint": step}

@@ -143,7 +143,8 @@ def import_data(
     fmt: str = typer.Option(
         ...,
         "--format",
-        help="Source format: diffusion-policy, npz, lerobot, robomimic, bet-kitchen or d4rl.",
+        help="Source format: diffusion-policy, npz, lerobot, robomimic, bet-kitchen, d4rl or "
+        "gpt-driver.",
     ),
     dest: Path = typer.Option(..., "--out", help="The episode store to write (.zarr)."),
     env: str = typer.Option(
@@ -179,6 +180,9 @@ def import_data(
     bet-kitchen: a folder with the relay-kitchen arrays (observations_seq.npy, actions_seq.npy,
     existence_mask.npy); d4rl: a D4RL or Minari Franka Kitchen HDF5 file (needs h5py). Both
     give the 30-number kitchen state as `obs` and the 9-number `action`.
+
+    gpt-driver: GPT-Driver's nuScenes planning samples as JSON Lines (a .jsonl file or a
+    folder of them, one sample per line); each scene becomes an episode of driving tokens.
 
     Example: vqbet data import ../shared/data/pusht/pusht_cchi_v7_replay.zarr
     --format diffusion-policy --out pusht.zarr
@@ -216,6 +220,9 @@ def import_data(
         markup=False,
         highlight=False,
     )
+    # Some importers add what the user should know about the data (objects left out...).
+    for note in getattr(result, "notes", ()):
+        out.print(note, markup=False, highlight=False)
 
 
 @app.command("export")
@@ -394,6 +401,12 @@ def collect(
     takeover_max_steps: int = typer.Option(
         200, "--takeover-max-steps", help="The policy's steps are drawn from 1 .. this."
     ),
+    successful_only: bool = typer.Option(
+        False,
+        "--successful-only",
+        help="Store only the episodes the expert completed, running further seeds until "
+        "--episodes are kept (meta/seed names them).",
+    ),
     workers: int = typer.Option(1, "--workers", help="Worker processes."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
@@ -418,6 +431,7 @@ def collect(
             takeover=(
                 Takeover(tuple(takeover), takeover_share, takeover_max_steps) if takeover else None
             ),
+            successful_only=successful_only,
         )
     if as_json:
         print_json(dataclasses.asdict(summary))
@@ -426,6 +440,7 @@ def collect(
     out.print(
         f"wrote {summary.path}: {summary.episodes} episodes, {summary.steps} steps, "
         f"expert success {summary.success_rate:.3f}; episodes per mode {modes}"
-        + (f"; {summary.taken_over} begun by a policy" if takeover else ""),
+        + (f"; {summary.taken_over} begun by a policy" if takeover else "")
+        + (f"; kept the successful ones of {summary.tried} run" if successful_only else ""),
         highlight=False,
     )

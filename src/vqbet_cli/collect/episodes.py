@@ -11,7 +11,7 @@ from __future__ import annotations
 import inspect
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,8 @@ from vqbet_cli.envs.registry import get_spec, make_env
 from vqbet_cli.errors import NotAvailableError, UsageError
 
 Progress = Callable[[int, int], None]
+# `successful_only` gives up after this many tries per wanted episode.
+MAX_TRIES_PER_EPISODE = 10
 
 
 @dataclass
@@ -47,6 +49,7 @@ class CollectSummary:
     mode_counts: dict[int, int]
     interrupted: bool
     taken_over: int = 0  # episodes the expert finished after a policy began them
+    tried: int = 0  # episodes run (more than `episodes` with `successful_only`)
 
 
 def expert_factory(env_name: str) -> Callable[..., Any]:
@@ -136,14 +139,14 @@ def _ignore_sigint() -> None:
 
 def _episodes(
     env_name: str,
-    seeds: list[int],
+    seeds: Iterable[int],
     noise: float,
     workers: int,
     record_clean: bool,
     mistakes: float = 0.0,
     takeover: Takeover | None = None,
 ) -> Iterator[ExpertEpisode]:
-    jobs = [(env_name, s, noise, record_clean, mistakes, takeover) for s in seeds]
+    jobs = ((env_name, s, noise, record_clean, mistakes, takeover) for s in seeds)
     if workers <= 1:
         yield from map(_episode_job, jobs)
         return
@@ -174,8 +177,11 @@ def collect_episodes(
     record_clean: bool = False,
     mistakes: float = 0.0,
     takeover: Takeover | None = None,
+    successful_only: bool = False,
 ) -> CollectSummary:
-    """Write `episodes` expert episodes to the store `out`.
+    """Write `episodes` expert episodes to the store `out`; with `successful_only`, only
+    those the expert completed are stored (seeds S, S+1, ... run until `episodes` are kept;
+    meta/seed says which).
 
     Ctrl-C keeps the finished episodes: the store is closed, moved into place, and the
     KeyboardInterrupt carries on to the caller.
@@ -208,6 +214,7 @@ def collect_episodes(
             "record_clean": record_clean,
             "mistakes": mistakes,
             "seed0": seed,
+            "successful_only": successful_only,
             **(
                 {
                     "takeover_policies": list(takeover.policies),
@@ -219,32 +226,34 @@ def collect_episodes(
             ),
         },
     )
-    seeds = list(range(seed, seed + episodes))
     modes: dict[int, int] = {}
-    successes = taken_over = 0
+    successes = taken_over = tried = 0
     interrupted = False
     # A refused write names the output, not its temporary, and leaves nothing behind.
     with naming(out, temporary=tmp, writes_only=True):
         try:
-            for done, ep in enumerate(
-                _episodes(env_name, seeds, noise, workers, record_clean, mistakes, takeover),
-                start=1,
-            ):
-                store.append_episode(
-                    {"obs": ep.obs, "action": ep.actions},
-                    {
-                        "mode": np.int64(ep.mode),
-                        "env_mode": np.int64(ep.env_mode),
-                        "success": np.bool_(ep.success),
-                        "seed": np.int64(ep.seed),
-                        "lead_in": np.int64(ep.lead_in),
-                    },
-                )
+            # One pool for every seed: with `successful_only` the seeds go on past
+            # `episodes` until enough are kept (forking again once the store's compressor
+            # threads run could hang a worker). Results come in seed order, so which seeds
+            # are kept does not depend on the workers.
+            tries = MAX_TRIES_PER_EPISODE * episodes if successful_only else episodes
+            seeds = range(seed, seed + tries)
+            for ep in _episodes(env_name, seeds, noise, workers, record_clean, mistakes, takeover):
+                tried += 1
                 successes += ep.success
-                taken_over += ep.lead_in > 0
-                modes[ep.mode] = modes.get(ep.mode, 0) + 1
-                if progress:
-                    progress(done, episodes)
+                if not successful_only or ep.success:
+                    _append(store, ep)
+                    taken_over += ep.lead_in > 0
+                    modes[ep.mode] = modes.get(ep.mode, 0) + 1
+                    if progress:
+                        progress(store.n_episodes, episodes)
+                if store.n_episodes == episodes:
+                    break
+            if store.n_episodes < episodes:
+                raise UsageError(
+                    f"the expert of {env_name} completed {successes} of {tried} episodes:"
+                    f" too few to keep {episodes} successful ones"
+                )
         except KeyboardInterrupt:
             interrupted = True
         except BaseException:
@@ -264,14 +273,28 @@ def collect_episodes(
         path=str(out),
         episodes=n,
         steps=store.n_steps,
-        success_rate=successes / n if n else 0.0,
+        success_rate=successes / tried if tried else 0.0,
         mode_counts=dict(sorted(modes.items())),
         interrupted=interrupted,
         taken_over=taken_over,
+        tried=tried,
     )
     if interrupted:
         raise CollectInterrupted(summary)
     return summary
+
+
+def _append(store: EpisodeStore, ep: ExpertEpisode) -> None:
+    store.append_episode(
+        {"obs": ep.obs, "action": ep.actions},
+        {
+            "mode": np.int64(ep.mode),
+            "env_mode": np.int64(ep.env_mode),
+            "success": np.bool_(ep.success),
+            "seed": np.int64(ep.seed),
+            "lead_in": np.int64(ep.lead_in),
+        },
+    )
 
 
 class CollectInterrupted(KeyboardInterrupt):

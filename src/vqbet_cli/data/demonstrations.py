@@ -101,9 +101,13 @@ def load_demonstrations(
 def fit_observation(observation: ObservationConfig, path: Path | str) -> ObservationConfig:
     """`observation` checked against a store: every camera key holds uint8 frames of one
     size (which becomes the encoder's `image_size`), every state key exists; one clear
-    refusal otherwise. Without cameras it is returned as it is."""
+    refusal otherwise. Token observations must be as wide as their layout. Without cameras
+    it is returned as it is."""
     import dataclasses
 
+    if observation.has_tokens:
+        _check_token_width(observation, path)
+        return observation
     if not observation.has_cameras:
         return observation
     store = EpisodeStore.open(path)
@@ -133,6 +137,21 @@ def fit_observation(observation: ObservationConfig, path: Path | str) -> Observa
             f"{encoder.crop} (set observation.encoder.crop)"
         )
     return dataclasses.replace(observation, encoder=dataclasses.replace(encoder, image_size=size))
+
+
+def _check_token_width(observation: ObservationConfig, path: Path | str) -> None:
+    """Refuse a store whose observations are not as wide as the token layout."""
+    from vqbet_cli.models.tokens import token_layout
+
+    store = EpisodeStore.open(path)
+    key = role_key(store, "obs", "obs")
+    width = int(np.prod(store.array(key).shape[1:]))
+    layout = token_layout(observation.tokens)
+    if width != layout.width:
+        raise DataError(
+            f"{path}: the {observation.tokens.layout} token layout takes observations of"
+            f" {layout.width} numbers; data/{key} has {width}"
+        )
 
 
 def _finite_rows(store: EpisodeStore, key: str, path: Path | str) -> np.ndarray:

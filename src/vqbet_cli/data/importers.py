@@ -204,4 +204,5 @@ IMPORTERS: dict[str, Callable[..., ImportResult]] = {
     "npz": import_npz,
     "robomimic": _deferred("vqbet_cli.data.robomimic", "import_robomimic"),
     "lerobot": _deferred("vqbet_cli.data.lerobot_import", "import_lerobot"),
+    "gpt-driver": _deferred("vqbet_cli.data.gpt_driver", "import_gpt_driver"),
 }

@@ -12,11 +12,11 @@ from collections.abc import Callable
 from typing import Any
 
 from vqbet_cli.data.sources import RemoteDataset
-from vqbet_cli.envs import ant, blockpush, kitchen, pusht, ur3blockpush
+from vqbet_cli.envs import ant, blockpush, driving, kitchen, pusht, ur3blockpush
 from vqbet_cli.envs.spec import EnvSpec
 from vqbet_cli.errors import UnknownNameError
 
-_PACKAGES = (pusht, blockpush, kitchen, ur3blockpush, ant)
+_PACKAGES = (pusht, blockpush, kitchen, ur3blockpush, ant, driving)
 
 # A package may register several entries (`SPECS`: one per observation mode).
 ENVS: dict[str, EnvSpec] = {

@@ -26,7 +26,7 @@ from vqbet_cli.config import (
     RunConfig,
     VQBeTConfig,
 )
-from vqbet_cli.errors import NotAvailableError, UnknownNameError
+from vqbet_cli.errors import DataError, NotAvailableError, UnknownNameError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -218,6 +218,8 @@ def build_model(
     numbers, or, with cameras, behind an `ObservationEncoder` whose state parts hold
     `obs_dim` numbers (`fit.obs` then holds those state rows). `goal_window` g > 0: the
     model reads g goal observations before its window (state observations only)."""
+    if observation.has_tokens:
+        return _token_model(method, mcfg, observation, obs_dim, action_dim, fit, tokenizer)
     if not observation.has_cameras:
         return method.build(mcfg, obs_dim, action_dim, fit, tokenizer, goal_window)
     if goal_window:
@@ -236,6 +238,39 @@ def build_model(
     model = method.build(mcfg, encoder.output_dim, action_dim, inner_fit, tokenizer)
     identity_normalizer(model)
     return EncodedModel(encoder, model)
+
+
+def _token_model(
+    method: Method,
+    mcfg: Any,
+    observation: ObservationConfig,
+    obs_dim: int,
+    action_dim: int,
+    fit: FitData | None,
+    tokenizer: Any,
+) -> nn.Module:
+    """A method's model behind a `TokenEncoder` over `observation.tokens`' layout, whose
+    width the data's `obs_dim` must be."""
+    import numpy as np
+
+    from vqbet_cli.models.observed import identity_normalizer
+    from vqbet_cli.models.tokens import TokenEncoder, TokenModel, token_layout
+
+    layout = token_layout(observation.tokens)
+    if obs_dim != layout.width:
+        raise DataError(
+            f"the {observation.tokens.layout} token layout takes observations of"
+            f" {layout.width} numbers; the data's have {obs_dim}"
+        )
+    encoder = TokenEncoder(observation.tokens, layout)
+    inner_fit = None
+    if fit is not None:
+        encoder.fit(fit.obs)
+        features = np.zeros((1, encoder.output_dim), dtype=np.float32)
+        inner_fit = FitData(obs=features, actions=fit.actions, chunks=fit.chunks)
+    model = method.build(mcfg, encoder.output_dim, action_dim, inner_fit, tokenizer)
+    identity_normalizer(model)
+    return TokenModel(encoder, model)
 
 
 def method_names() -> list[str]:

@@ -341,6 +341,7 @@ class Policy:
         chunk = self.chunk
 
         def step(obs: np.ndarray) -> np.ndarray:
+            _refuse_non_finite(obs)
             if self._step == 0:
                 window[:] = obs
             else:
@@ -500,6 +501,7 @@ class Policy:
                 f"expected observations of shape ({self.batch_size}, {self.obs_dim}),"
                 f" got {tuple(obs.shape)}; call reset(batch_size) first"
             )
+        _refuse_non_finite(obs)
         return obs
 
     def _act_receding(self) -> np.ndarray:
@@ -533,6 +535,17 @@ class Policy:
             return self.act_batch(observations.batched(obs))[0]
         self._refuse_named_parts(obs)
         return self.act_batch(np.asarray(obs, dtype=np.float32)[None])[0]
+
+
+def _refuse_non_finite(obs: np.ndarray) -> None:
+    """One clear line for an observation holding NaN or inf (a sensor's dropout, a
+    corrupt object token), which would otherwise turn into actions silently."""
+    if not np.isfinite(obs).all():
+        where = np.argwhere(~np.isfinite(obs))[0]
+        raise UsageError(
+            f"the observation holds NaN or inf (number {int(where[-1])}"
+            + (f" of row {int(where[0])})" if obs.ndim == 2 else ")")
+        )
 
 
 def refuse_goal_conditioned(policy: Policy, work: str) -> None:

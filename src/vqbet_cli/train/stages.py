@@ -254,7 +254,9 @@ def train_policy(
     if tcfg.eval_every:
         check_periodic_evaluation(cfg, demos.env)  # refused now, not at the first evaluation
     train_eps, hold_eps = policy_split(demos.n_episodes, cfg)
-    if (warning := _config_warning(demos, train_eps, mcfg)) is not None:
+    # Token observations are mostly empty object slots, which say nothing of the start.
+    warning = None if cfg.observation.has_tokens else _config_warning(demos, train_eps, mcfg)
+    if warning is not None:
         from vqbet_cli.console import err
 
         err.print(warning, highlight=False)

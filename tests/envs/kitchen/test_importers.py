@@ -427,7 +427,7 @@ def test_d4rl_without_h5py_names_the_package(
 def test_kitchen_formats_are_registered() -> None:
     assert get_importer("bet-kitchen") is import_bet_kitchen
     assert get_importer("d4rl") is import_d4rl
-    known = "bet-kitchen, d4rl, diffusion-policy, lerobot, npz, robomimic"
+    known = "bet-kitchen, d4rl, diffusion-policy, gpt-driver, lerobot, npz, robomimic"
     with pytest.raises(UnknownNameError, match=known):
         get_importer("hdf5")
 
