@@ -81,7 +81,9 @@ def test_zoo_kitchen_card_meets_the_shipping_bar(kitchen_zoo) -> None:
     assert abs(evaluation["entropy_bits"] - data_bits) <= 0.25 * data_bits
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush"])
+@pytest.mark.parametrize(
+    "name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush", "driving"]
+)
 def test_every_shipped_artefact_matches_its_manifest(name: str) -> None:
     from vqbet_cli.artifacts.zoo_verify import verify_model
 
@@ -176,6 +178,24 @@ PINNED_ACTIONS = {
              0.51664853, 0.01593275, 0.0056185061],
         ],
     ],
+    "driving": [  # plans: six waypoints (x, y) in the ego frame, metres
+        [[4.9980741, -0.00050454249, 9.9982214, -0.0012766635, 14.99977, -0.0045047258,
+          20.005932, -0.0019286016, 24.990778, 0.00390527, 30.01581, -0.0020812559],
+         [4.9986701, -9.9201578e-05, 10.000528, -0.0016272123, 15.000044, -0.0055926475,
+          20.00584, -0.0032954512, 24.997662, 0.014135178, 29.998373, -0.11395804],
+         [4.9942708, -0.0020782549, 9.8815079, 0.0045948364, 14.882933, 0.0034066574,
+          19.722124, 0.0058731223, 24.707983, -0.014795907, 29.42186, -0.43755686],
+         [4.9857335, -0.0010098129, 9.9758615, 0.00028538733, 14.966404, 0.041524947,
+          19.984007, -0.048781723, 24.828129, -0.96004558, 29.195145, -3.4122927]],
+        [[4.9997687, -0.001244329, 9.9985771, -0.0018669488, 14.996283, -0.0050785351,
+          20.009777, 0.0030422655, 24.98934, 0.0051220907, 30.033363, 0.0031928068],
+         [4.9894953, -0.0010001895, 9.988863, -0.003141924, 14.981462, -0.0053801131,
+          19.996716, -0.0038139231, 24.99671, -0.009917195, 30.018299, 0.0032096501],
+         [4.9774899, -0.00039219172, 9.9804173, -0.0038252959, 14.972247, -0.0037231755,
+          19.980202, -0.013692964, 25.013212, -0.020535234, 29.995989, 0.012931594],
+         [5.0008202, -0.0027234461, 9.8039484, 0.025389384, 14.318665, -0.016633976,
+          18.748871, 0.10902442, 22.819221, 0.11468287, 26.226105, 0.21581909]],
+    ],
 }
 # fmt: on
 # Tolerance: the pins carry 8 significant digits of the float32 actions (rounding <= 5e-8
@@ -208,7 +228,9 @@ def closed_loop_actions(name: str, steps: int = 4) -> np.ndarray:
     return np.stack(actions, axis=1)
 
 
-@pytest.mark.parametrize("name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush"])
+@pytest.mark.parametrize(
+    "name", ["pusht", "blockpush", "kitchen", "pusht-image", "ur3blockpush", "driving"]
+)
 def test_zoo_model_actions_are_pinned(name: str) -> None:
     # The first step's actions depend on the reset observations alone; later ones also on
     # the environment's response to the actions before.
@@ -243,12 +265,15 @@ def widened_band(interval: dict, episodes: int, top: float, z: float = 3.0) -> t
 #   0.713): band 0.447 .. 0.917 (slow: 35 s on the 2-core AMD EPYC).
 # - ur3blockpush, blocks placed of 2 over 20 episodes, from 1.88 (1.81 .. 1.95) over 100:
 #   band 1.64 .. 2; measured 1.80 (2026-12-22).
+# - driving, mission success over 20 episodes, from 0.94 (0.875 .. 0.972) over 100: band
+#   0.718 .. 1 (2026-12-25).
 CLOSED_LOOP = {
     "pusht": ("final_coverage", 20, 1.0),
     "pusht-image": ("final_coverage", 20, 1.0),
     "blockpush": ("p2", 20, 1.0),
     "kitchen": ("tasks_mean", 10, 4.0),
     "ur3blockpush": ("blocks_mean", 20, 2.0),
+    "driving": ("success_rate", 20, 1.0),
 }
 
 
@@ -258,6 +283,7 @@ CLOSED_LOOP = {
         "pusht",
         "blockpush",
         "ur3blockpush",
+        pytest.param("driving", marks=pytest.mark.slow),  # 20 s
         pytest.param("pusht-image", marks=pytest.mark.slow),
         pytest.param("kitchen", marks=pytest.mark.slow),
     ],
@@ -286,3 +312,26 @@ def test_zoo_model_closed_loop_stays_in_its_band(
     assert result.code == 0, result.stderr
     value = json.loads(result.stdout)[metric]["mean"]
     assert low <= value <= high, f"zoo:{name} {metric} {value:.3f} outside {low:.3f} .. {high:.3f}"
+
+
+def test_zoo_driving_plans_turn_the_way_the_mission_token_says() -> None:
+    """A fixed scene 6.6 m before the junction (seed 5, driven there by the expert): the
+    plan goes straight on for "straight" and turns to opposite sides for "left" and
+    "right" (on highway-env's map +y is the driver's right, so "left" plans end at -y)."""
+    pytest.importorskip("highway_env")
+    import vqbet_cli
+    from vqbet_cli.envs.driving import tokens
+    from vqbet_cli.envs.driving.env import DrivingEnv
+    from vqbet_cli.envs.driving.plans import plan_side
+
+    policy = vqbet_cli.load_policy("zoo:driving", dtype="float64")
+    env = DrivingEnv()
+    obs, _ = env.reset(seed=5, options={"mission": "straight"})
+    while (ahead := env._distance_to_stop_line()) is not None and ahead > 10:
+        obs, *_ = env.step(env.expert_plan())
+    sides = {}
+    for mission in tokens.MISSIONS:
+        policy.reset(1, keys=[0])
+        plan = policy.act(tokens.with_mission(obs, tokens.mission_index(mission)))
+        sides[mission] = int(plan_side(plan[None])[0])
+    assert sides == {"left": -1, "straight": 0, "right": 1}

@@ -38,7 +38,7 @@ def test_empty_slots_change_nothing(layers: int) -> None:
     with torch.no_grad():
         a, b = encoder(torch.from_numpy(obs)), encoder(torch.from_numpy(junk))
     torch.testing.assert_close(a, b, rtol=0, atol=0)
-    assert a.shape == (encoder.output_dim,) == (4 * 32,)
+    assert a.shape == (encoder.output_dim,) == ((len(tokens.LAYOUT.fixed) + 1) * 32,)
 
 
 def test_objects_and_the_mission_change_the_features() -> None:
@@ -58,7 +58,7 @@ def test_no_objects_at_all_is_a_valid_scene() -> None:
     obs = _scene(np.random.default_rng(2), 0)
     with torch.no_grad():
         features = _encoder()(torch.from_numpy(np.stack([obs, obs])))
-    assert torch.isfinite(features).all() and features.shape == (2, 128)
+    assert torch.isfinite(features).all() and features.shape == (2, 5 * 32)
 
 
 def test_fit_uses_the_present_objects_only() -> None:

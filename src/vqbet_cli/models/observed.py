@@ -21,6 +21,7 @@ from torch import nn
 from vqbet_cli.config import ObservationConfig
 from vqbet_cli.models.normalize import Normalizer
 from vqbet_cli.models.vision import ImageEncoder, ImageError
+from vqbet_cli.models.wrapped import WrappedMethod
 
 
 @dataclass
@@ -109,7 +110,7 @@ class ObservationEncoder(nn.Module):
         return self.cameras + self.state_keys
 
 
-class EncodedModel(nn.Module):
+class EncodedModel(WrappedMethod):
     """A method's model behind an `ObservationEncoder`; the model reads the features as
     its observation (its own observation normaliser is the identity: the encoder's state
     normaliser and the image features set the scale)."""
@@ -121,38 +122,11 @@ class EncodedModel(nn.Module):
 
     # The policy-model interface (see `Policy`), the inner model's.
     @property
-    def cfg(self) -> Any:
-        return self.model.cfg
-
-    @property
     def obs_dim(self) -> int:
         return int(self.model.obs_dim)
 
-    @property
-    def action_dim(self) -> int:
-        return int(self.model.action_dim)
-
-    @property
-    def chunk(self) -> int:
-        return int(self.model.chunk)
-
-    @property
-    def obs_window(self) -> int:
-        return int(self.model.obs_window)
-
-    @property
-    def random_numbers(self) -> int:
-        return int(self.model.random_numbers)
-
-    @property
-    def default_execution(self) -> tuple[str, int]:
-        return self.model.default_execution
-
     def inference_modules(self) -> list[nn.Module]:
         return self.model.inference_modules()
-
-    def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.model.fixed_targets(chunks)
 
     def window_features(self, windows: FrameWindows) -> torch.Tensor:
         """Features (B, h, F) of a batch's windows, each distinct frame encoded once."""

@@ -24,6 +24,7 @@ from torch import nn
 
 from vqbet_cli.config import TokenConfig
 from vqbet_cli.envs.driving.tokens import TokenLayout
+from vqbet_cli.models.wrapped import WrappedMethod
 
 MIN_STD = 1e-3
 
@@ -150,7 +151,7 @@ class _TokenSampling(nn.Module):
         return self.graph(self.encoder(obs), uniforms, temperature)
 
 
-class TokenModel(nn.Module):
+class TokenModel(WrappedMethod):
     """A method's model behind a `TokenEncoder`: the policy-model interface (see `Policy`)
     over flat token observations; the inner model's observation normaliser is the
     identity (the encoder standardises each token type)."""
@@ -161,38 +162,11 @@ class TokenModel(nn.Module):
         self.model = model
 
     @property
-    def cfg(self) -> Any:
-        return self.model.cfg
-
-    @property
     def obs_dim(self) -> int:
         return int(self.encoder.layout.width)
 
-    @property
-    def action_dim(self) -> int:
-        return int(self.model.action_dim)
-
-    @property
-    def chunk(self) -> int:
-        return int(self.model.chunk)
-
-    @property
-    def obs_window(self) -> int:
-        return int(self.model.obs_window)
-
-    @property
-    def random_numbers(self) -> int:
-        return int(self.model.random_numbers)
-
-    @property
-    def default_execution(self) -> tuple[str, int]:
-        return self.model.default_execution
-
     def inference_modules(self) -> list[nn.Module]:
         return [self.encoder, *self.model.inference_modules()]
-
-    def fixed_targets(self, chunks: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.model.fixed_targets(chunks)
 
     def loss(
         self, obs: torch.Tensor, chunks: torch.Tensor, **fixed: torch.Tensor

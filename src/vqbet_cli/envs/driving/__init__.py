@@ -50,4 +50,5 @@ SPEC = EnvSpec(
     main_metric="success_rate",
     score="is_success",
     headline=("success_rate", "crash_rate", "exit_entropy_bits"),
+    memory_mb=0.1,  # benchmarks/performance/env_memory.py: 0.1 MB per instance
 )

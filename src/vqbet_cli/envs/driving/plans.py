@@ -143,40 +143,41 @@ def score_plans(plans: np.ndarray, scenes: Scenes) -> dict[str, float]:
 
 
 def plan_side(plans: np.ndarray) -> np.ndarray:
-    """-1 (right), 0 (straight) or 1 (left) for each plan, by its last waypoint's y."""
+    """-1, 0 or 1 for each plan: its last waypoint's y below -TURN_METRES, within it, or
+    above it (which side is the driver's left depends on the map's handedness)."""
     last_y = tokens.plan_points(np.asarray(plans))[..., -1, 1]
     return np.where(last_y > TURN_METRES, 1, np.where(last_y < -TURN_METRES, -1, 0))
 
 
+def logged_side(scenes: Scenes) -> np.ndarray:
+    """The side (as `plan_side`) of each sample's logged future."""
+    return plan_side(scenes.future.reshape(len(scenes), -1))
+
+
 def turning_samples(scenes: Scenes) -> np.ndarray:
     """Indices of the samples taken before the junction whose logged future turns."""
-    side = np.where(
-        scenes.future[:, -1, 1] > TURN_METRES,
-        1,
-        np.where(scenes.future[:, -1, 1] < -TURN_METRES, -1, 0),
-    )
-    return np.flatnonzero((side != 0) & ~scenes.entered)
+    return np.flatnonzero((logged_side(scenes) != 0) & ~scenes.entered)
 
 
 def mission_following(plan: Callable[[np.ndarray], np.ndarray], scenes: Scenes) -> dict[str, Any]:
     """Over the turning samples before the junction: the share whose plan turns the logged
-    way, and the share whose plan changes side when the mission is swapped (left for right
-    and right for left). `plan(obs (M, OBS_DIM)) -> plans (M, ACTION_DIM)`."""
+    way, and the share whose plan turns the other way when the mission is swapped (left for
+    right and right for left). `plan(obs (M, OBS_DIM)) -> plans (M, ACTION_DIM)`."""
     rows = turning_samples(scenes)
     turns = tokens.mission_of(scenes.obs[rows]) != tokens.mission_index("straight")
     rows = rows[turns]
     if not len(rows):
         return {"samples": 0}
     obs = scenes.obs[rows]
-    missions = tokens.mission_of(obs)
-    own = plan_side(plan(obs))
-    swapped_mission = np.where(missions == tokens.mission_index("left"), 2, 0)
-    swapped = plan_side(plan(_set_missions(obs, swapped_mission)))
-    wanted = np.where(missions == tokens.mission_index("left"), 1, -1)
+    wanted = logged_side(scenes)[rows]
+    left = tokens.mission_index("left")
+    swapped = np.where(tokens.mission_of(obs) == left, tokens.mission_index("right"), left)
     return {
-        "samples": int(len(rows)),
-        "follows_mission": float(np.mean(own == wanted)),
-        "turns_other_way_when_swapped": float(np.mean(swapped == -wanted)),
+        "turning_samples": int(len(rows)),
+        "follows_mission": float(np.mean(plan_side(plan(obs)) == wanted)),
+        "turns_other_way_when_swapped": float(
+            np.mean(plan_side(plan(_set_missions(obs, swapped))) == -wanted)
+        ),
     }
 
 

@@ -15,10 +15,11 @@ reads). The environment and the importers give it as one vector, OBS_DIM numbers
                   15 CLASSES, position (x, y), velocity (vx, vy), and the positions
                   predicted at the plan's six times (constant velocity), all in the ego frame
 
-The ego frame has x forward and y to the left, in metres. Policies read the layout through
-`models.tokens.TokenEncoder`, which embeds each token type on its own and masks empty
-slots; stores keep the objects ragged (data/ragged.py) and are padded to this layout as
-they are read.
+The ego frame has x forward and y across, in metres, turned from the map's frame by the
+ego's heading: on highway-env's map, whose y points down the screen, +y is the driver's
+right (a store keeps one convention; GPT-Driver's samples keep theirs). Policies read the
+layout through `models.tokens.TokenEncoder`, which embeds each token type on its own and
+masks the empty slots.
 """
 
 from __future__ import annotations
