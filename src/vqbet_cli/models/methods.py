@@ -224,20 +224,34 @@ def build_model(
         return method.build(mcfg, obs_dim, action_dim, fit, tokenizer, goal_window)
     if goal_window:
         raise NotAvailableError("goal conditioning over camera observations is not available yet")
-    import numpy as np
-
     from vqbet_cli.models.normalize import Normalizer
-    from vqbet_cli.models.observed import EncodedModel, ObservationEncoder, identity_normalizer
+    from vqbet_cli.models.observed import EncodedModel, ObservationEncoder
 
     encoder = ObservationEncoder(observation, obs_dim)
-    inner_fit = None
     if fit is not None:
         encoder.state_normalizer.load_state_dict(Normalizer.fit(fit.obs).state_dict())
-        features = np.zeros((1, encoder.output_dim), dtype=np.float32)
-        inner_fit = FitData(obs=features, actions=fit.actions, chunks=fit.chunks)
-    model = method.build(mcfg, encoder.output_dim, action_dim, inner_fit, tokenizer)
+    return EncodedModel(
+        encoder, _behind(method, mcfg, encoder.output_dim, action_dim, fit, tokenizer)
+    )
+
+
+def _behind(
+    method: Method, mcfg: Any, features: int, action_dim: int, fit: FitData | None, tok: Any
+) -> nn.Module:
+    """The method's model over an encoder's `features` numbers: fitted on the data's actions
+    (the encoder has been fitted on its observations), its observation normaliser the
+    identity."""
+    import numpy as np
+
+    from vqbet_cli.models.observed import identity_normalizer
+
+    inner_fit = None
+    if fit is not None:
+        zeros = np.zeros((1, features), dtype=np.float32)
+        inner_fit = FitData(obs=zeros, actions=fit.actions, chunks=fit.chunks)
+    model = method.build(mcfg, features, action_dim, inner_fit, tok)
     identity_normalizer(model)
-    return EncodedModel(encoder, model)
+    return model
 
 
 def _token_model(
@@ -251,9 +265,6 @@ def _token_model(
 ) -> nn.Module:
     """A method's model behind a `TokenEncoder` over `observation.tokens`' layout, whose
     width the data's `obs_dim` must be."""
-    import numpy as np
-
-    from vqbet_cli.models.observed import identity_normalizer
     from vqbet_cli.models.tokens import TokenEncoder, TokenModel, token_layout
 
     layout = token_layout(observation.tokens)
@@ -263,14 +274,11 @@ def _token_model(
             f" {layout.width} numbers; the data's have {obs_dim}"
         )
     encoder = TokenEncoder(observation.tokens, layout)
-    inner_fit = None
     if fit is not None:
         encoder.fit(fit.obs)
-        features = np.zeros((1, encoder.output_dim), dtype=np.float32)
-        inner_fit = FitData(obs=features, actions=fit.actions, chunks=fit.chunks)
-    model = method.build(mcfg, encoder.output_dim, action_dim, inner_fit, tokenizer)
-    identity_normalizer(model)
-    return TokenModel(encoder, model)
+    return TokenModel(
+        encoder, _behind(method, mcfg, encoder.output_dim, action_dim, fit, tokenizer)
+    )
 
 
 def method_names() -> list[str]:

@@ -326,7 +326,7 @@ class DrivingEnv(gym.Env):
         if ahead is not None:
             acceleration = min(acceleration, _idm(float(ego.speed), ego.target_speed, *ahead))
         to_stop = self._distance_to_stop_line()
-        if to_stop is not None and self.must_yield():
+        if to_stop is not None and self.must_yield(ahead):
             acceleration = min(acceleration, _stop_acceleration(float(ego.speed), to_stop))
         acceleration = max(-ACC_MAX, min(ACC_MAX, acceleration + acceleration_noise))
         distances = _distances(float(ego.speed), acceleration, ego.target_speed)
@@ -363,17 +363,19 @@ class DrivingEnv(gym.Env):
         left = ego.lane.length - ego.lane.local_coordinates(ego.position)[0] - STOP_GAP
         return None if left < 0.0 else float(left)
 
-    def must_yield(self) -> bool:
+    def must_yield(self, ahead: tuple[float, float] | None = None) -> bool:
         """Whether entering now would bring the ego's box, grown by YIELD_MARGIN, onto
         another car's: the ego predicted along its route from its speed (speeding up at
         START_ACCELERATION to the lane's limit, or to the speed of a car ahead on its path),
         every other car along its own route (a waiting one as if it set off, a moving one at
         its speed), over YIELD_HORIZON seconds with TIME_GAP seconds of slack either way.
-        Cars on the ego's own lanes are the IDM's to follow."""
+        Cars on the ego's own lanes are the IDM's to follow. `ahead`: the car ahead on the
+        path (`_car_ahead_on_path`), when the caller has it already."""
         ego, network = self.ego, self.road.network
         times = np.arange(0.0, YIELD_HORIZON + 1e-9, 0.1)
         limit = float(ego.lane.speed_limit or 10.0)
-        ahead = self._car_ahead_on_path()
+        if ahead is None:
+            ahead = self._car_ahead_on_path()
         if ahead is not None and ahead[0] < PATH_AHEAD:  # no faster than the car in front
             my_limit = min(limit, max(ahead[1], START_ACCELERATION))
         else:

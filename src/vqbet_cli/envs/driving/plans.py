@@ -176,13 +176,6 @@ def mission_following(plan: Callable[[np.ndarray], np.ndarray], scenes: Scenes) 
         "turning_samples": int(len(rows)),
         "follows_mission": float(np.mean(plan_side(plan(obs)) == wanted)),
         "turns_other_way_when_swapped": float(
-            np.mean(plan_side(plan(_set_missions(obs, swapped))) == -wanted)
+            np.mean(plan_side(plan(tokens.with_mission(obs, swapped))) == -wanted)
         ),
     }
-
-
-def _set_missions(obs: np.ndarray, missions: np.ndarray) -> np.ndarray:
-    out = np.array(obs, dtype=np.float32, copy=True)
-    out[:, : tokens.MISSION_WIDTH] = 0.0
-    out[np.arange(len(out)), missions] = 1.0
-    return out

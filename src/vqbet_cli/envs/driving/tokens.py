@@ -175,11 +175,12 @@ def mission_of(obs: np.ndarray) -> np.ndarray:
     return np.argmax(np.asarray(obs)[..., :MISSION_WIDTH], axis=-1)
 
 
-def with_mission(obs: np.ndarray, mission: int) -> np.ndarray:
-    """A copy of observations (..., OBS_DIM) with their mission token set to `mission`."""
+def with_mission(obs: np.ndarray, mission: int | np.ndarray) -> np.ndarray:
+    """A copy of observations (..., OBS_DIM) with their mission token set to `mission`
+    (one index, or one per observation)."""
     out = np.array(obs, dtype=np.float32, copy=True)
-    out[..., :MISSION_WIDTH] = 0.0
-    out[..., mission] = 1.0
+    missions = np.broadcast_to(np.asarray(mission), out.shape[:-1])
+    out[..., :MISSION_WIDTH] = np.eye(MISSION_WIDTH, dtype=np.float32)[missions]
     return out
 
 
